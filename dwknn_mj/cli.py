@@ -1,0 +1,299 @@
+"""The ``dwknn`` command: model | run | render | sweep | plot | compare | bench.
+
+Bad input (an unknown option, a parameter out of range, an output folder in the way)
+prints one message naming the problem and exits with code 2 before anything is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from .config import BACKENDS, ConfigError, RunConfig, apply_overrides, load_toml, parse_set, validate
+
+EXIT_BAD_INPUT = 2
+EXIT_PHYSICS = 3
+
+
+class Progress:
+    """A one-line progress bar on a terminal; silent elsewhere."""
+
+    def __init__(self, label: str, enabled: bool | None = None):
+        self.label = label
+        self.enabled = sys.stderr.isatty() if enabled is None else enabled
+        self.t0 = time.perf_counter()
+        self.last = 0.0
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if now - self.last < 0.2 and done < total:
+            return
+        self.last = now
+        frac = done / max(total, 1)
+        el = now - self.t0
+        eta = el / frac - el if frac > 0 else float("nan")
+        bar = "#" * int(30 * frac)
+        sys.stderr.write(f"\r{self.label} [{bar:<30}] {done}/{total}  {el:5.1f}s  ETA {eta:5.1f}s ")
+        if done >= total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def _config_args(p: argparse.ArgumentParser, backend_default: str | None = None) -> None:
+    p.add_argument("--config", metavar="FILE.toml", help="TOML file of parameters")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="override one parameter (repeatable), e.g. --set d0=0.25")
+    p.add_argument("-n", "--robots", type=int, dest="n", help="number of robots N")
+    p.add_argument("-k", type=int, dest="k", help="neighbours K")
+    p.add_argument("--steps", type=int, help="control steps (0.1 s each)")
+    p.add_argument("--seed", type=int, help="random seed")
+    p.add_argument("--backend", choices=BACKENDS, default=backend_default)
+
+
+def config_from_args(args: argparse.Namespace) -> RunConfig:
+    """Defaults < TOML < --set < explicit flags; validated."""
+    cfg = RunConfig()
+    if getattr(args, "config", None):
+        apply_overrides(cfg, load_toml(args.config))
+    apply_overrides(cfg, parse_set(getattr(args, "set", []) or []))
+    flags = {k: getattr(args, k, None) for k in ("n", "k", "steps", "seed", "backend")}
+    apply_overrides(cfg, {k: v for k, v in flags.items() if v is not None})
+    return validate(cfg)
+
+
+def default_out(cfg: RunConfig) -> Path:
+    return Path("runs") / f"{cfg.backend}-n{cfg.n}-k{cfg.controller.k}-seed{cfg.seed}"
+
+
+# -- commands ------------------------------------------------------------------------------
+def cmd_model(args: argparse.Namespace) -> int:
+    from .simulation import initial_poses
+    from .world import write_mjcf
+
+    cfg = config_from_args(args)
+    out = Path(args.out)
+    if out.exists() and not args.overwrite:
+        raise ConfigError(f"--out '{out}' exists; pass --overwrite to replace it")
+    write_mjcf(cfg, initial_poses(cfg), out)
+    print(f"wrote {out} ({cfg.n} foot-bots, seed {cfg.seed})")
+    return 0
+
+
+def _summary(run, out: Path, wall: float) -> str:
+    cfg = run.config
+    m = run.metrics
+    sim_time = cfg.steps * cfg.dt
+    lines = [
+        f"dwknn run: {cfg.backend} backend, N = {cfg.n}, K = {cfg.controller.k}, "
+        f"{cfg.controller.selection}, {cfg.steps} steps, seed {cfg.seed}",
+        f"  wall time {wall:.1f} s, real-time factor {sim_time / max(wall, 1e-9):.1f}, "
+        f"{cfg.n * cfg.steps / max(wall, 1e-9):,.0f} robot-steps/s",
+        "  metric        start       end",
+    ]
+    first = 1 if len(m["step"]) > 1 else 0
+    for key, label in (("fw", "F_w"), ("fag", "F_ag"), ("amde", "AMDE [m]")):
+        start = m[key][first] if key != "fag" else m[key][0]
+        lines.append(f"  {label:<10} {start:8.3f}  {m[key][-1]:8.3f}")
+    lines.append(f"  clusters   {int(m['clusters'][0]):8d}  {int(m['clusters'][-1]):8d}"
+                 f"   (largest holds {100 * m['largest_cluster'][-1]:.0f} % of the robots)")
+    if run.health.get("slip_samples"):
+        lines.append(f"  dynamic: mean wheel slip {100 * run.health['slip_mean']:.2f} %, deepest "
+                     f"body penetration {1000 * run.health['max_penetration']:.1f} mm, "
+                     f"max tilt {run.health['max_tilt_deg']:.1f} deg")
+    lines.append(f"  results in {out}/ (config.json, metrics.csv, trajectory.npz)")
+    return "\n".join(lines)
+
+
+class _Terminated(Exception):
+    pass
+
+
+def _on_sigterm(signum, frame):  # noqa: ARG001
+    raise _Terminated()
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .backends import PhysicsError
+    from .results import check_output_dir, write_failure, write_run
+    from .simulation import simulate
+
+    cfg = config_from_args(args)
+    out = Path(args.out) if args.out else default_out(cfg)
+    check_output_dir(out, args.overwrite)
+    video = None
+    if args.video:
+        from .render.video import LiveVideo, check_video_path
+
+        check_video_path(args.video, args.overwrite)
+        video = LiveVideo(cfg, args.video, fps=args.fps, every=args.every,
+                          width=args.width, height=args.height)
+    progress = Progress(f"{cfg.backend} N={cfg.n}", enabled=None if not args.quiet else False)
+    old = signal.signal(signal.SIGTERM, _on_sigterm)
+    t0 = time.perf_counter()
+    try:
+        run = simulate(cfg, progress=progress, on_step=video.on_step if video else None)
+    except PhysicsError as exc:
+        write_failure(cfg, out, "failed", str(exc))
+        print(f"dwknn run: physics failure: {exc}; recorded in {out}/status.json", file=sys.stderr)
+        return EXIT_PHYSICS
+    except (KeyboardInterrupt, _Terminated):
+        print("\ndwknn run: interrupted; no results written", file=sys.stderr)
+        if video:
+            video.abort()
+        return 130
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    wall = time.perf_counter() - t0
+    write_run(run, out, extra={"wall_time_s": wall})
+    if video:
+        video.close()
+    if not args.quiet:
+        print(_summary(run, out, wall))
+        if video:
+            print(f"  video in {args.video}")
+    return 0
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    from .render.video import render_run
+
+    n = render_run(args.run_dir, args.out, fps=args.fps, every=args.every, width=args.width,
+                   height=args.height, cameras=args.camera, trails=args.trails,
+                   links=not args.no_links, overwrite=args.overwrite)
+    print(f"wrote {n} frames to {args.out}")
+    return 0
+
+
+def cmd_figure2(args: argparse.Namespace) -> int:
+    from .render.figures import figure2
+
+    paths = figure2(args.run_dirs, args.out, steps=tuple(args.steps_at))
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import run_sweep
+
+    return run_sweep(args.config, args.out, workers=args.workers, scheduler=args.scheduler,
+                     quiet=args.quiet)
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from .analysis import plot_sweep
+
+    for p in plot_sweep(args.sweep_dir, args.out):
+        print(f"wrote {p}")
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from .analysis import compare
+
+    for p in compare(args.sweep_dir, args.out, what=args.what):
+        print(f"wrote {p}")
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import run_bench
+
+    run_bench(backends=args.backends, sizes=args.sizes, steps=args.steps, repeats=args.repeats,
+              csv_path=args.csv)
+    return 0
+
+
+def _video_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--fps", type=float, default=20.0, help="frames per second (default 20)")
+    p.add_argument("--every", type=int, default=5, help="render every k-th step (default 5)")
+    p.add_argument("--width", type=int, default=640)
+    p.add_argument("--height", type=int, default=480)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="dwknn", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("model", help="write the generated MJCF world of N foot-bots")
+    _config_args(p)
+    p.add_argument("--out", required=True, metavar="FILE.xml")
+    p.add_argument("--overwrite", action="store_true")
+    p.set_defaults(func=cmd_model)
+
+    p = sub.add_parser("run", help="run one simulation and write a run folder")
+    _config_args(p)
+    p.add_argument("--out", metavar="DIR", help="run folder (default runs/<backend>-n<N>-k<K>-seed<S>)")
+    p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
+    p.add_argument("--video", metavar="FILE.mp4|gif", help="render while running")
+    p.add_argument("--quiet", action="store_true")
+    _video_args(p)
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("render", help="render a finished run to MP4 or GIF")
+    p.add_argument("run_dir")
+    p.add_argument("--out", required=True, metavar="FILE.mp4|gif")
+    p.add_argument("--camera", action="append", choices=("top", "perspective", "follow"),
+                   help="camera (repeatable: several cameras tile one frame); default top")
+    p.add_argument("--trails", type=int, default=0, metavar="STEPS", help="trail length in steps")
+    p.add_argument("--no-links", action="store_true", help="hide the DW-KNN links")
+    p.add_argument("--overwrite", action="store_true")
+    _video_args(p)
+    p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("figure2", help="the paper's Figure 2 snapshots from run folders")
+    p.add_argument("run_dirs", nargs="+")
+    p.add_argument("--out", required=True, metavar="PREFIX", help="writes PREFIX.png and PREFIX.pdf")
+    p.add_argument("--steps-at", type=int, nargs="+", default=[0, 400, 1200, 2000])
+    p.set_defaults(func=cmd_figure2)
+
+    p = sub.add_parser("sweep", help="run a grid of runs from a TOML file (resumable)")
+    p.add_argument("config", metavar="GRID.toml")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: cores)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on a Dask cluster")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("plot", help="Figure 3, Figure 2 and summary tables of a sweep")
+    p.add_argument("sweep_dir")
+    p.add_argument("--out", metavar="DIR", help="default SWEEP_DIR/plots")
+    p.set_defaults(func=cmd_plot)
+
+    p = sub.add_parser("compare", help="kinematic vs dynamic, or DW-KNN vs KNN, of a sweep")
+    p.add_argument("sweep_dir")
+    p.add_argument("--what", choices=("backend", "selection"), default="backend")
+    p.add_argument("--out", metavar="DIR", help="default SWEEP_DIR/compare-<what>")
+    p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("bench", help="speed benchmark: ms/step, robot-steps/s, RTF, memory")
+    p.add_argument("--backends", nargs="+", default=list(BACKENDS), choices=BACKENDS)
+    p.add_argument("--sizes", nargs="+", type=int, default=[50, 150, 500, 1000])
+    p.add_argument("--steps", type=int, default=200)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--csv", metavar="FILE.csv")
+    p.set_defaults(func=cmd_bench)
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from .results import OutputError
+
+    try:
+        return int(args.func(args) or 0)
+    except (ConfigError, OutputError, FileNotFoundError) as exc:
+        print(f"dwknn {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    np.seterr(all="ignore")
+    sys.exit(main())

@@ -1,0 +1,314 @@
+"""Run configuration as plain dataclasses: Table I, the foot-bot, the arena, the run.
+
+Every number a run depends on lives here, with its SPEC default, so that a run folder's
+``config.json`` is the whole story. ``validate`` checks every field and raises
+:class:`ConfigError`, whose message names the parameter, its value and the allowed range.
+Overrides come as ``name=value`` strings (``--set d0=0.25``) or a TOML file; names may be
+bare (``d0``) or dotted (``controller.d0``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+
+class ConfigError(ValueError):
+    """A parameter is missing, unknown or outside its allowed range."""
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """Foot-bot constants (SPEC section 1). SI units."""
+
+    body_radius: float = 0.085036758
+    body_height: float = 0.146899733
+    wheel_base: float = 0.14
+    wheel_radius: float = 0.029112741
+    mass: float = 1.6
+    n_prox: int = 24
+    prox_first_deg: float = 7.5
+    prox_step_deg: float = 15.0
+    prox_range: float = 0.10
+    prox_elevation: float = 0.06
+    rab_elevation: float = 0.10
+
+    def prox_angles(self) -> list[float]:
+        """Ray angles in the robot frame (rad), counter-clockwise from the heading."""
+        return [math.radians(self.prox_first_deg + k * self.prox_step_deg) for k in range(self.n_prox)]
+
+
+@dataclass
+class ControllerParams:
+    """DW-KNN controller gains and ranges (Table I, SPEC sections 4 and 5)."""
+
+    k: int = 3
+    selection: str = "dwknn"  # "dwknn" (w = rho_j d_ij) or "knn" (w = d_ij), the paper's baseline
+    v_mode: str = "literal"  # "literal": v_i - v_j; "range_rate": d(d_ij)/dt
+    v_max: float = 0.10  # m/s
+    omega_max: float = 180.0  # deg/s
+    d0: float = 0.30  # m, rest length of a virtual link
+    L0: float = 0.10  # m, proximity range used by the repulsion law
+    k_r: float = 1.75
+    k_d: float = 1.25
+    k_w: float = 1.5
+    k_s: float = 1.9
+    h: float = 0.75  # m, SPH smoothing length
+
+
+@dataclass
+class RabParams:
+    """Range-and-bearing emulator (SPEC section 3)."""
+
+    range: float = 1.5  # Dr, m, strict: d < range
+    noise_std: float = 0.01  # m
+    loss: float = 0.03  # probability a message is dropped
+    occlusion: bool = True
+
+
+@dataclass
+class ArenaParams:
+    """The arena (SPEC section 2): a free area centred on the origin, closed by walls."""
+
+    width: float = 10.0  # m, along x
+    height: float = 6.0  # m, along y
+    wall_clearance: float = 0.05  # m, least gap body-wall at placement
+    body_clearance: float = 0.02  # m, least gap body-body at placement
+    # Placement sub-rectangle [xmin, xmax, ymin, ymax]; empty means the whole arena.
+    region: list[float] = field(default_factory=list)
+    # Interior obstacles, each an axis-aligned box [cx, cy, half_x, half_y]; they block
+    # motion, proximity rays and RAB line of sight like the walls do.
+    obstacles: list[list[float]] = field(default_factory=list)
+
+
+@dataclass
+class DynamicParams:
+    """MuJoCo backend settings (the physics choices themselves are in models/*.xml)."""
+
+    timestep: float = 0.01  # s, physics step; the control step must be a whole multiple
+    proximity: str = "raycast"  # "raycast" (MuJoCo rays, broadphase-culled) or "rangefinder"
+    tilt_limit_deg: float = 45.0  # a robot tilted more than this has tipped over
+
+
+@dataclass
+class RunConfig:
+    """Everything a run needs. ``n``, ``steps``, ``seed`` and ``backend`` are the usual knobs."""
+
+    n: int = 50
+    steps: int = 2000
+    seed: int = 0
+    backend: str = "kinematic"
+    dt: float = 0.1  # s, control step (ARGoS tick)
+    controller: ControllerParams = field(default_factory=ControllerParams)
+    rab: RabParams = field(default_factory=RabParams)
+    arena: ArenaParams = field(default_factory=ArenaParams)
+    dynamic: DynamicParams = field(default_factory=DynamicParams)
+    robot: RobotParams = field(default_factory=RobotParams)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain nested dict, JSON-ready."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> RunConfig:
+        """Inverse of :meth:`to_dict`; unknown keys are errors."""
+        cfg = cls()
+        apply_overrides(cfg, flatten(data))
+        return cfg
+
+
+BACKENDS = ("kinematic", "dynamic")
+_SECTIONS = ("controller", "rab", "arena", "dynamic")  # robot constants are not overridable
+
+
+def _field_index(cfg: RunConfig) -> dict[str, tuple[object, str]]:
+    """Map every settable name (bare and dotted) to (owner object, attribute)."""
+    index: dict[str, tuple[object, str]] = {}
+    for f in dataclasses.fields(cfg):
+        if f.name in _SECTIONS:
+            sub = getattr(cfg, f.name)
+            for g in dataclasses.fields(sub):
+                index[f"{f.name}.{g.name}"] = (sub, g.name)
+                index.setdefault(g.name, (sub, g.name))
+        elif f.name != "robot":
+            index[f.name] = (cfg, f.name)
+            index[f"run.{f.name}"] = (cfg, f.name)
+    # "range" alone is ambiguous with Python's builtin in user minds; also accept "Dr".
+    index["Dr"] = (cfg.rab, "range")
+    index["K"] = (cfg.controller, "k")
+    index["N"] = (cfg, "n")
+    return index
+
+
+def flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Flatten nested TOML/JSON sections into dotted names."""
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(flatten(value, name + "."))
+        else:
+            out[name] = value
+    return out
+
+
+def _coerce(name: str, current: Any, value: Any) -> Any:
+    """Convert ``value`` (str from --set, or TOML value) to the type of ``current``."""
+    try:
+        if isinstance(current, bool):
+            if isinstance(value, str):
+                low = value.strip().lower()
+                if low in ("1", "true", "yes", "on"):
+                    return True
+                if low in ("0", "false", "no", "off"):
+                    return False
+                raise ValueError(value)
+            return bool(value)
+        if isinstance(current, int):
+            if isinstance(value, float) and not value.is_integer():
+                raise ValueError(value)
+            return int(value) if not isinstance(value, str) else int(value.strip())
+        if isinstance(current, float):
+            return float(value)
+        if isinstance(current, list):
+            if isinstance(value, str):
+                import json
+
+                value = json.loads(value)
+            if not isinstance(value, list):
+                raise ValueError(value)
+            return value
+        return str(value)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(
+            f"parameter '{name}': cannot read {value!r} as {type(current).__name__}"
+        ) from exc
+
+
+def apply_overrides(cfg: RunConfig, overrides: dict[str, Any]) -> RunConfig:
+    """Set ``name -> value`` pairs on ``cfg`` in place; unknown names suggest the closest."""
+    index = _field_index(cfg)
+    for name, value in overrides.items():
+        if name not in index:
+            if name.startswith("robot.") or name in {f.name for f in dataclasses.fields(RobotParams)}:
+                raise ConfigError(
+                    f"parameter '{name}' is a foot-bot constant (SPEC section 1) and cannot be set"
+                )
+            close = difflib.get_close_matches(name, list(index), n=1, cutoff=0.5)
+            hint = f"; did you mean '{close[0]}'?" if close else ""
+            raise ConfigError(f"unknown parameter '{name}'{hint}")
+        owner, attr = index[name]
+        setattr(owner, attr, _coerce(name, getattr(owner, attr), value))
+    return cfg
+
+
+def parse_set(items: list[str]) -> dict[str, str]:
+    """Parse ``--set name=value`` strings."""
+    out: dict[str, str] = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"--set expects name=value, got {item!r}")
+        name, value = item.split("=", 1)
+        out[name.strip()] = value.strip()
+    return out
+
+
+def load_toml(path: str | Path) -> dict[str, Any]:
+    """Read a TOML file into flat dotted overrides (sections [run], [controller], ...)."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"config file '{p}' does not exist")
+    try:
+        data = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file '{p}' is not valid TOML: {exc}") from exc
+    return flatten(data)
+
+
+def _check(ok: bool, name: str, value: Any, allowed: str) -> None:
+    if not ok:
+        raise ConfigError(f"parameter '{name}' = {value!r} is not allowed; allowed: {allowed}")
+
+
+def _finite_pos(name: str, value: float) -> None:
+    _check(isinstance(value, (int, float)) and math.isfinite(value) and value > 0, name, value,
+           "a finite number > 0")
+
+
+def _finite_nonneg(name: str, value: float) -> None:
+    _check(isinstance(value, (int, float)) and math.isfinite(value) and value >= 0, name, value,
+           "a finite number >= 0")
+
+
+def validate(cfg: RunConfig) -> RunConfig:
+    """Check every parameter; raise :class:`ConfigError` naming the first bad one."""
+    _check(isinstance(cfg.n, int) and cfg.n >= 1, "n", cfg.n, "an integer >= 1")
+    _check(isinstance(cfg.steps, int) and cfg.steps >= 0, "steps", cfg.steps, "an integer >= 0")
+    _check(isinstance(cfg.seed, int) and 0 <= cfg.seed < 2**63, "seed", cfg.seed,
+           "an integer in [0, 2^63)")
+    _check(cfg.backend in BACKENDS, "backend", cfg.backend, " or ".join(BACKENDS))
+    _finite_pos("dt", cfg.dt)
+
+    c = cfg.controller
+    kmax = max(cfg.n - 1, 1)
+    _check(isinstance(c.k, int) and 1 <= c.k <= kmax, "k", c.k, f"an integer, 1 <= k <= n-1 = {kmax}")
+    _check(c.selection in ("dwknn", "knn"), "selection", c.selection, "'dwknn' or 'knn'")
+    _check(c.v_mode in ("literal", "range_rate"), "v_mode", c.v_mode, "'literal' or 'range_rate'")
+    for name in ("v_max", "omega_max", "d0", "L0", "h"):
+        _finite_pos(name, getattr(c, name))
+    for name in ("k_r", "k_d", "k_w", "k_s"):
+        _finite_nonneg(name, getattr(c, name))
+    _check(c.L0 <= cfg.robot.prox_range + 1e-12, "L0", c.L0,
+           f"0 < L0 <= the proximity range {cfg.robot.prox_range} m")
+    wheel_limit = c.v_max + cfg.robot.wheel_base / 2 * math.radians(c.omega_max)
+    _check(wheel_limit <= 1.0, "v_max/omega_max", (c.v_max, c.omega_max),
+           "a combination whose fastest wheel rim speed is <= 1 m/s")
+
+    r = cfg.rab
+    _finite_pos("range", r.range)
+    _finite_nonneg("noise_std", r.noise_std)
+    _check(isinstance(r.loss, (int, float)) and 0.0 <= r.loss <= 1.0, "loss", r.loss,
+           "a probability in [0, 1]")
+
+    a = cfg.arena
+    _finite_pos("width", a.width)
+    _finite_pos("height", a.height)
+    _finite_nonneg("wall_clearance", a.wall_clearance)
+    _finite_nonneg("body_clearance", a.body_clearance)
+    _check(len(a.region) in (0, 4), "region", a.region, "[] or [xmin, xmax, ymin, ymax]")
+    if a.region:
+        x0, x1, y0, y1 = a.region
+        _check(-a.width / 2 <= x0 < x1 <= a.width / 2 and -a.height / 2 <= y0 < y1 <= a.height / 2,
+               "region", a.region, f"xmin < xmax within +-{a.width / 2}, ymin < ymax within "
+               f"+-{a.height / 2}")
+    for ob in a.obstacles:
+        _check(len(ob) == 4 and ob[2] > 0 and ob[3] > 0, "obstacles", ob,
+               "boxes [cx, cy, half_x, half_y] with positive half sizes")
+
+    d = cfg.dynamic
+    _finite_pos("timestep", d.timestep)
+    ratio = cfg.dt / d.timestep
+    _check(abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1, "timestep", d.timestep,
+           f"a value that divides the control step dt = {cfg.dt} s a whole number of times")
+    _check(d.proximity in ("raycast", "rangefinder"), "proximity", d.proximity,
+           "'raycast' or 'rangefinder'")
+    _check(0 < d.tilt_limit_deg < 90, "tilt_limit_deg", d.tilt_limit_deg, "0 < value < 90")
+    return cfg
+
+
+def make_config(toml: str | Path | None = None, overrides: dict[str, Any] | None = None,
+                **kwargs: Any) -> RunConfig:
+    """Defaults, then a TOML file, then ``overrides``, then keyword arguments; validated."""
+    cfg = RunConfig()
+    if toml is not None:
+        apply_overrides(cfg, load_toml(toml))
+    if overrides:
+        apply_overrides(cfg, overrides)
+    if kwargs:
+        apply_overrides(cfg, kwargs)
+    return validate(cfg)

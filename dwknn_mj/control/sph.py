@@ -1,0 +1,19 @@
+"""SPH density estimate with the M4 cubic spline kernel (SPEC section 4, step 1)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def m4_kernel(d: np.ndarray, h: float) -> np.ndarray:
+    """W(d, h) = sigma f(d/h), sigma = 10 / (7 pi h^2), support 2h. Any shape."""
+    q = np.asarray(d, dtype=float) / h
+    f = np.where(q < 1.0, 0.25 * (2.0 - q) ** 3 - (1.0 - q) ** 3,
+                 np.where(q < 2.0, 0.25 * (2.0 - q) ** 3, 0.0))
+    f = np.where(q < 0, 0.0, f)
+    return 10.0 / (7.0 * np.pi * h * h) * f
+
+
+def sph_density(ranges: np.ndarray, valid: np.ndarray, h: float) -> np.ndarray:
+    """rho_i = sum_j W(d_ij, h) over received messages; (N, M) -> (N,). Self not counted."""
+    return np.sum(np.where(valid, m4_kernel(ranges, h), 0.0), axis=1)

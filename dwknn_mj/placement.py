@@ -1,0 +1,67 @@
+"""Initial poses (SPEC section 2): uniform positions with clearances, uniform headings."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .config import ConfigError, RunConfig
+from .geometry import arena_boxes, clear_of_boxes
+
+MAX_TRIES_PER_ROBOT = 2000
+
+
+def placement_region(cfg: RunConfig) -> tuple[float, float, float, float]:
+    """The rectangle (xmin, xmax, ymin, ymax) that robot centres may occupy."""
+    a = cfg.arena
+    x0, x1, y0, y1 = a.region or [-a.width / 2, a.width / 2, -a.height / 2, a.height / 2]
+    m = cfg.robot.body_radius + a.wall_clearance
+    x0, x1 = max(x0, -a.width / 2 + m), min(x1, a.width / 2 - m)
+    y0, y1 = max(y0, -a.height / 2 + m), min(y1, a.height / 2 - m)
+    return x0, x1, y0, y1
+
+
+def random_poses(cfg: RunConfig, rng: np.random.Generator) -> np.ndarray:
+    """Poses (N, 3) as x, y, yaw; a swarm that does not fit raises ConfigError.
+
+    Bodies keep ``wall_clearance`` from walls and obstacles and ``body_clearance`` from
+    each other. Candidates are drawn in batches and accepted one by one, so the result
+    depends only on the seed.
+    """
+    n, r = cfg.n, cfg.robot.body_radius
+    x0, x1, y0, y1 = placement_region(cfg)
+    region = f"[{x0:.3f}, {x1:.3f}] x [{y0:.3f}, {y1:.3f}] m"
+    if x1 <= x0 or y1 <= y0:
+        raise ConfigError(f"parameter 'region': no room for a robot in {region}")
+    min_d = 2 * r + cfg.arena.body_clearance
+    # Densest packing bound: hexagonal packing of discs of diameter min_d.
+    capacity = (x1 - x0 + min_d) * (y1 - y0 + min_d) / (np.sqrt(3) / 2 * min_d**2)
+    if n > capacity:
+        raise ConfigError(
+            f"parameter 'n' = {n} is not allowed; at most about {int(capacity)} robots fit in "
+            f"the placement region {region}")
+    obstacles = arena_boxes(cfg.arena.width, cfg.arena.height, cfg.arena.obstacles)[4:]
+    placed = np.empty((n, 2))
+    count = 0
+    tries = 0
+    batch = 64
+    while count < n:
+        cand = np.column_stack([rng.uniform(x0, x1, batch), rng.uniform(y0, y1, batch)])
+        if len(obstacles):
+            ok = np.all(clear_of_boxes(cand, r, obstacles) >= cfg.arena.wall_clearance, axis=1)
+            cand = cand[ok]
+        for c in cand:
+            tries += 1
+            if count == 0 or np.min(np.sum((placed[:count] - c) ** 2, axis=1)) >= min_d**2:
+                placed[count] = c
+                count += 1
+                tries = 0
+                if count == n:
+                    break
+        if tries > MAX_TRIES_PER_ROBOT:
+            raise ConfigError(
+                f"parameter 'n' = {n} is not allowed: placed only {count} robots in {region} "
+                f"with {cfg.arena.body_clearance} m clearance; use fewer robots or a larger "
+                f"arena/region")
+        tries += batch - len(cand)
+    yaw = rng.uniform(-np.pi, np.pi, n)
+    return np.column_stack([placed, yaw])

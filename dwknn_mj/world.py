@@ -1,0 +1,78 @@
+"""World model: compose N foot-bots and the arena into one MuJoCo model with MjSpec.
+
+``models/footbot.xml`` is one robot, attached N times with the prefix ``fbNNNN/``;
+``models/arena.xml`` holds the floor, walls, lights, cameras and physics options. The
+walls are resized here to the configured arena; obstacles are added as boxes.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from .config import RunConfig
+from .geometry import WALL_HEIGHT, arena_boxes
+
+
+def models_dir() -> Path:
+    """The folder holding footbot.xml and arena.xml (repo checkout or installed package)."""
+    here = Path(__file__).resolve().parent
+    for cand in (here.parent / "models", here / "models"):
+        if (cand / "footbot.xml").is_file():
+            return cand
+    raise FileNotFoundError("models/footbot.xml not found next to the dwknn_mj package")
+
+
+def robot_prefix(i: int) -> str:
+    """Name prefix of robot ``i`` inside the composed world."""
+    return f"fb{i:04d}/"
+
+
+def yaw_quat(yaw: float) -> list[float]:
+    """Quaternion (w, x, y, z) of a rotation by ``yaw`` about z."""
+    return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+
+
+def build_spec(cfg: RunConfig, poses: np.ndarray) -> mujoco.MjSpec:
+    """The world as an MjSpec: arena sized to ``cfg.arena`` and one robot per pose."""
+    mdir = models_dir()
+    spec = mujoco.MjSpec.from_file(str(mdir / "arena.xml"))
+    spec.option.timestep = cfg.dynamic.timestep
+    boxes = arena_boxes(cfg.arena.width, cfg.arena.height, cfg.arena.obstacles)
+    names = ["wall_east", "wall_west", "wall_north", "wall_south"]
+    for name, box in zip(names, boxes[:4], strict=True):
+        g = spec.geom(name)
+        g.pos = [box[0], box[1], WALL_HEIGHT / 2]
+        g.size = [box[2], box[3], WALL_HEIGHT / 2]
+    for k, box in enumerate(boxes[4:]):
+        spec.worldbody.add_geom(
+            name=f"obstacle_{k}", type=mujoco.mjtGeom.mjGEOM_BOX,
+            pos=[box[0], box[1], WALL_HEIGHT / 2], size=[box[2], box[3], WALL_HEIGHT / 2],
+            contype=2, conaffinity=0, rgba=[0.35, 0.35, 0.4, 1])
+    spec.material("floor").texrepeat = [cfg.arena.width, cfg.arena.height]
+    # Top camera high enough to see the whole arena at 4:3 with fovy 45 deg.
+    half = max(cfg.arena.width / 2 / (4 / 3), cfg.arena.height / 2) + 0.3
+    spec.camera("top").pos = [0, 0, half / math.tan(math.radians(22.5))]
+
+    robot = mujoco.MjSpec.from_file(str(mdir / "footbot.xml"))
+    spec.copy_during_attach = True  # one robot spec, attached as N independent copies
+    body = robot.body("footbot")
+    for i, (x, y, yaw) in enumerate(np.asarray(poses, dtype=float)):
+        frame = spec.worldbody.add_frame(pos=[x, y, 0.0], quat=yaw_quat(yaw))
+        frame.attach_body(body, robot_prefix(i), "")
+    return spec
+
+
+def write_mjcf(cfg: RunConfig, poses: np.ndarray, path: str | Path) -> Path:
+    """Write the composed world as a standalone MJCF file (loads in stock MuJoCo)."""
+    spec = build_spec(cfg, poses)
+    spec.compile()
+    xml = spec.to_xml()
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(xml)
+    tmp.replace(path)
+    return path

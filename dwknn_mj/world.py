@@ -51,7 +51,7 @@ def build_spec(cfg: RunConfig, poses: np.ndarray) -> mujoco.MjSpec:
         spec.worldbody.add_geom(
             name=f"obstacle_{k}", type=mujoco.mjtGeom.mjGEOM_BOX,
             pos=[box[0], box[1], WALL_HEIGHT / 2], size=[box[2], box[3], WALL_HEIGHT / 2],
-            contype=2, conaffinity=0, rgba=[0.35, 0.35, 0.4, 1])
+            contype=2, conaffinity=0, condim=1, rgba=[0.35, 0.35, 0.4, 1])
     spec.material("floor").texrepeat = [cfg.arena.width, cfg.arena.height]
     # Top camera high enough to see the whole arena at 4:3 with fovy 45 deg.
     half = max(cfg.arena.width / 2 / (4 / 3), cfg.arena.height / 2) + 0.3

@@ -33,13 +33,13 @@
     <geom name="floor" type="plane" size="0 0 0.05" material="floor"
           contype="1" conaffinity="0" condim="1" friction="1.0 0.005 0.0001"/>
     <geom name="wall_east" type="box" size="0.025 3.05 0.15" pos="5.025 0 0.15"
-          contype="2" conaffinity="0" rgba="0.35 0.35 0.4 1"/>
+          contype="2" conaffinity="0" condim="1" rgba="0.35 0.35 0.4 1"/>
     <geom name="wall_west" type="box" size="0.025 3.05 0.15" pos="-5.025 0 0.15"
-          contype="2" conaffinity="0" rgba="0.35 0.35 0.4 1"/>
+          contype="2" conaffinity="0" condim="1" rgba="0.35 0.35 0.4 1"/>
     <geom name="wall_north" type="box" size="5.05 0.025 0.15" pos="0 3.025 0.15"
-          contype="2" conaffinity="0" rgba="0.35 0.35 0.4 1"/>
+          contype="2" conaffinity="0" condim="1" rgba="0.35 0.35 0.4 1"/>
     <geom name="wall_south" type="box" size="5.05 0.025 0.15" pos="0 -3.025 0.15"
-          contype="2" conaffinity="0" rgba="0.35 0.35 0.4 1"/>
+          contype="2" conaffinity="0" condim="1" rgba="0.35 0.35 0.4 1"/>
     <camera name="top" pos="0 0 9" xyaxes="1 0 0 0 1 0" fovy="45"/>
     <camera name="perspective" pos="0 -7.5 6" xyaxes="1 0 0 0 0.62 0.78" fovy="45"/>
   </worldbody>

@@ -7,14 +7,17 @@
 
   Collision bits (contype / conaffinity):
     ground contact  1: wheels and casters touch the floor (floor: contype 1) and nothing else;
-    body contact    2: chassis against other chassis and against walls (walls: contype 2).
-  So wheels never rub other robots, and the chassis never drags on the floor.
+    body contact    2: bumper against other bumpers and against walls (walls: contype 2).
+  So wheels never rub other robots, and the body never drags on the floor. The chassis
+  cylinder itself is visual and the target of other robots' rays; it collides with nothing.
 
   Contact choices, and why:
     wheels  friction 1.0 (rubber on a hard floor), condim 3: they must carry traction.
     casters frictionless, condim 1: passive ball supports; one constraint row each keeps
             N = 150 cheap, and rolling resistance of a ball caster is negligible here.
-    chassis friction 0.3, condim 3: plastic shells sliding on each other and on walls.
+    bumper  frictionless, condim 1: bumpers push along the contact normal only. With friction,
+            two spinning robots in contact drag each other upwards (the tangent plane of a
+            side contact includes the vertical) and tip over under hard random commands.
   Wheel servo: velocity actuator, kv 0.05 N m s/rad, torque limit 0.06 N m.
     With about a quarter of the weight (3.9 N) on each wheel and friction 1, a wheel can
     transmit about 3.9 N x 0.0291 m = 0.11 N m before it slips; the limit sits at about half
@@ -33,13 +36,15 @@
     <default class="footbot">
       <geom contype="0" conaffinity="0" group="2"/>
       <default class="chassis">
-        <geom type="cylinder" contype="2" conaffinity="2" condim="3" friction="0.3 0.005 0.0001"
-              rgba="0.75 0.75 0.78 1"/>
+        <geom type="cylinder" rgba="0.75 0.75 0.78 1"/>
+      </default>
+      <default class="bumper">
+        <geom type="sphere" contype="2" conaffinity="2" condim="1" friction="0 0 0" rgba="0 0 0 0"/>
       </default>
       <default class="wheel">
         <geom type="cylinder" contype="0" conaffinity="1" condim="3" friction="1.0 0.005 0.0001"
               rgba="0.1 0.1 0.1 1"/>
-        <joint type="hinge" axis="0 1 0" damping="0" armature="0.0001"/>
+        <joint type="hinge" axis="0 1 0" damping="0" armature="0.001"/>
       </default>
       <default class="caster">
         <geom type="sphere" contype="0" conaffinity="1" condim="1" friction="0 0 0"
@@ -56,6 +61,12 @@
       <freejoint name="root"/>
       <!-- body radius r_s = 0.085036758 m, height 0.146899733 m; bottom 0.01 m above the floor -->
       <geom name="chassis" class="chassis" size="0.085036758 0.068449867" pos="0 0 0.078449867" mass="1.49"/>
+      <!-- collision bumper: a sphere of radius r_s at mid-height. Two upright robots touch at
+           the equator, so contacts are horizontal and exact; sphere-sphere and sphere-box
+           collisions are analytic. (Cylinder-cylinder goes through the general convex
+           solver, which now and then reports centimetre depths with tilted normals.) The
+           bumper is invisible (alpha 0), so rangefinders see the cylinder, not the sphere. -->
+      <geom name="bumper" class="bumper" size="0.085036758" pos="0 0 0.078449867" mass="0"/>
       <!-- heading marker (visual only): a small box on the top plate, pointing forward -->
       <geom name="nose" type="box" size="0.02 0.008 0.002" pos="0.055 0 0.1469" rgba="0.9 0.2 0.1 1"
             contype="0" conaffinity="0" mass="0" group="1"/>

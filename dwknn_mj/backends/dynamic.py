@@ -26,7 +26,7 @@ import mujoco
 import numpy as np
 
 from ..config import RunConfig
-from ..geometry import arena_boxes, proximity
+from ..geometry import arena_boxes, proximity_candidates
 from ..world import build_spec, robot_prefix
 from .base import PhysicsError, State
 
@@ -68,7 +68,7 @@ class DynamicBackend:
                                 for k in range(self.robot.n_prox)] for i in range(n)])
         self.sensadr = np.array([[m.sensor(f"{robot_prefix(i)}prox_{k:02d}").adr[0]
                                   for k in range(self.robot.n_prox)] for i in range(n)])
-        chassis = {m.geom(robot_prefix(i) + "chassis").id for i in range(n)}
+        chassis = {m.geom(robot_prefix(i) + "bumper").id for i in range(n)}
         self._chassis = np.zeros(m.ngeom, dtype=bool)
         self._chassis[list(chassis)] = True
 
@@ -158,11 +158,11 @@ class DynamicBackend:
     def _raycast(self, pose: np.ndarray) -> np.ndarray:
         m, d = self.model, self.data
         rng = self.robot.prox_range
-        cand = proximity(pose, self.angles, self.robot.body_radius, rng + BROADPHASE_MARGIN,
-                         self.boxes)
+        cand = proximity_candidates(pose, self.angles, self.robot.body_radius, rng, self.boxes,
+                                    BROADPHASE_MARGIN)
         out = np.full(cand.shape, np.inf)
         gid = self._geomid
-        for i, k in zip(*np.nonzero(np.isfinite(cand)), strict=True):
+        for i, k in zip(*np.nonzero(cand), strict=True):
             s = self.sites[i, k]
             vec = d.site_xmat[s, [2, 5, 8]]
             dist = mujoco.mj_ray(m, d, d.site_xpos[s], vec, None, 1, int(self.body[i]), gid)

@@ -15,7 +15,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import BACKENDS, ConfigError, RunConfig, apply_overrides, load_toml, parse_set, validate
+from .config import (
+    BACKENDS,
+    ConfigError,
+    RunConfig,
+    apply_overrides,
+    load_toml,
+    parse_set,
+    validate,
+)
 
 EXIT_BAD_INPUT = 2
 EXIT_PHYSICS = 3
@@ -276,7 +284,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="speed benchmark: ms/step, robot-steps/s, RTF, memory")
     p.add_argument("--backends", nargs="+", default=list(BACKENDS), choices=BACKENDS)
     p.add_argument("--sizes", nargs="+", type=int, default=[50, 150, 500, 1000])
-    p.add_argument("--steps", type=int, default=200)
+    p.add_argument("--steps", type=int, default=None,
+                   help="steps per run (default: 2000 kinematic, 300 dynamic)")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--csv", metavar="FILE.csv")
     p.set_defaults(func=cmd_bench)

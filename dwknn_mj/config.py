@@ -116,7 +116,12 @@ class RunConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> RunConfig:
-        """Inverse of :meth:`to_dict`; unknown keys are errors."""
+        """Inverse of :meth:`to_dict`; unknown keys are errors. The robot section must hold
+        the foot-bot constants (it is recorded, not settable)."""
+        data = dict(data)
+        robot = data.pop("robot", None)
+        if robot is not None and robot != dataclasses.asdict(RobotParams()):
+            raise ConfigError("section 'robot' differs from the foot-bot constants (SPEC section 1)")
         cfg = cls()
         apply_overrides(cfg, flatten(data))
         return cfg

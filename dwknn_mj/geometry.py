@@ -118,32 +118,38 @@ def proximity(pose: np.ndarray, angles: np.ndarray, body_radius: float, max_rang
     return out
 
 
-def segments_blocked(a: np.ndarray, b: np.ndarray, ia: np.ndarray, ib: np.ndarray,
-                     pos: np.ndarray, radius: float, boxes: np.ndarray,
-                     blockers: np.ndarray) -> np.ndarray:
-    """Whether each segment a->b (P, 2) crosses a disc or a box.
+def segments_blocked(ia: np.ndarray, ib: np.ndarray, pos: np.ndarray, radius: float,
+                     boxes: np.ndarray, blockers: np.ndarray) -> np.ndarray:
+    """Whether each segment between robot centres ``ia`` -> ``ib`` (P,) crosses another
+    robot's disc or a box; (P,) bool.
 
-    ``blockers`` (P, M) lists candidate disc indices for each segment (-1 pads); the
-    segment's own endpoints ``ia``/``ib`` (P,) are never blockers.
+    ``blockers`` (P, M) lists candidate disc indices for each segment (-1 pads), e.g. the
+    neighbours of ``ia``. A disc blocks when its centre projects inside the segment and lies
+    closer than ``radius`` to it. (A disc whose centre projects beyond an end would have to
+    overlap that end's own disc to reach the segment: bodies do not overlap.)
     """
-    p = len(a)
-    blocked = np.zeros(p, dtype=bool)
+    p = len(ia)
     if p == 0:
-        return blocked
-    seg = b - a
-    len2 = np.maximum(np.sum(seg * seg, axis=1), 1e-12)
+        return np.zeros(0, dtype=bool)
+    x, y = pos[:, 0], pos[:, 1]
+    ax, ay = x[ia], y[ia]
+    sx, sy = x[ib] - ax, y[ib] - ay
+    length = np.sqrt(sx * sx + sy * sy)
+    inv = 1.0 / np.maximum(length, 1e-12)
+    ux, uy = sx * inv, sy * inv
+    blocked = np.zeros(p, dtype=bool)
     if blockers.shape[1]:
         k = blockers
-        ok = (k >= 0) & (k != ia[:, None]) & (k != ib[:, None])
-        c = pos[np.maximum(k, 0)]  # (P, M, 2)
-        t = np.clip(np.sum((c - a[:, None, :]) * seg[:, None, :], axis=2) / len2[:, None], 0, 1)
-        closest = a[:, None, :] + t[..., None] * seg[:, None, :]
-        d2 = np.sum((c - closest) ** 2, axis=2)
-        blocked |= np.any(ok & (d2 < radius * radius), axis=1)
+        rx = x[k] - ax[:, None]
+        ry = y[k] - ay[:, None]
+        proj = rx * ux[:, None] + ry * uy[:, None]
+        perp = rx * uy[:, None] - ry * ux[:, None]
+        hit = (np.abs(perp) < radius) & (proj > 0) & (proj < length[:, None])
+        hit &= (k >= 0) & (k != ib[:, None]) & (k != ia[:, None])
+        blocked = hit.any(axis=1)
     if len(boxes):
-        length = np.sqrt(len2)
-        u = seg / length[:, None]
-        t = ray_box(a[:, None, :], u[:, None, :], boxes[None, :, :])  # (P, B)
+        t = ray_box(np.column_stack([ax, ay])[:, None, :], np.column_stack([ux, uy])[:, None, :],
+                    boxes[None, :, :])  # (P, B)
         blocked |= np.any(t < length[:, None], axis=1)
     return blocked
 

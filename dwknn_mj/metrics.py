@@ -10,6 +10,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from . import kernels
 from .control.sph import m4_kernel
 from .geometry import pairs_within
 
@@ -18,6 +19,14 @@ COLUMNS = ("step", "fw", "fag", "amde", "clusters", "largest_cluster")
 
 def true_density(pos: np.ndarray, h: float) -> np.ndarray:
     """rho*_i: the SPH density from true distances to every robot within 2h; (N,)."""
+    if kernels.HAVE_NUMBA:
+        return kernels.true_density(np.ascontiguousarray(pos[:, 0]),
+                                    np.ascontiguousarray(pos[:, 1]), h)
+    return true_density_numpy(pos, h)
+
+
+def true_density_numpy(pos: np.ndarray, h: float) -> np.ndarray:
+    """Reference implementation of :func:`true_density`."""
     rho = np.zeros(len(pos))
     pairs = pairs_within(pos, 2 * h)
     if len(pairs):
@@ -69,6 +78,15 @@ def fag(pos: np.ndarray, body_radius: float) -> float:
 def clusters(links: np.ndarray) -> tuple[int, float]:
     """Connected components of the undirected selected-links graph: (count, share of the
     robots in the largest). A robot with no link is a cluster of its own."""
+    n = len(links)
+    if kernels.HAVE_NUMBA:
+        count, largest = kernels.link_components(np.ascontiguousarray(links, dtype=np.int64))
+        return int(count), float(largest / n)
+    return clusters_numpy(links)
+
+
+def clusters_numpy(links: np.ndarray) -> tuple[int, float]:
+    """Reference implementation of :func:`clusters` (scipy connected components)."""
     n = len(links)
     i, j = _link_pairs(links)
     g = coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n))

@@ -12,7 +12,11 @@
   cylinder itself is visual and the target of other robots' rays; it collides with nothing.
 
   Contact choices, and why:
-    wheels  friction 1.0 (rubber on a hard floor), condim 3: they must carry traction.
+    wheels  friction 1.0 (rubber on a hard floor), condim 3: they must carry traction. Each
+            wheel touches the floor through an invisible sphere of the wheel's radius: a
+            single point contact, as for a thin tyre, with no scrub when turning in place and
+            one contact instead of a cylinder's two (N = 150 steps 1.5x faster). The black
+            tyre cylinder is visual only.
     casters frictionless, condim 1: passive ball supports; one constraint row each keeps
             N = 150 cheap, and rolling resistance of a ball caster is negligible here.
     bumper  frictionless, condim 1: bumpers push along the contact normal only. With friction,
@@ -42,9 +46,12 @@
         <geom type="sphere" contype="2" conaffinity="2" condim="1" friction="0 0 0" rgba="0 0 0 0"/>
       </default>
       <default class="wheel">
-        <geom type="cylinder" contype="0" conaffinity="1" condim="3" friction="1.0 0.005 0.0001"
-              rgba="0.1 0.1 0.1 1"/>
+        <geom type="sphere" contype="0" conaffinity="1" condim="3" friction="1.0 0.005 0.0001"
+              rgba="0 0 0 0"/>
         <joint type="hinge" axis="0 1 0" damping="0" armature="0.001"/>
+      </default>
+      <default class="tyre">
+        <geom type="cylinder" contype="0" conaffinity="0" rgba="0.1 0.1 0.1 1" group="1"/>
       </default>
       <default class="caster">
         <geom type="sphere" contype="0" conaffinity="1" condim="1" friction="0 0 0"
@@ -73,14 +80,17 @@
       <!-- passive support: ball casters front and back -->
       <geom name="caster_front" class="caster" size="0.015" pos="0.06 0 0.015" mass="0.005"/>
       <geom name="caster_back" class="caster" size="0.015" pos="-0.06 0 0.015" mass="0.005"/>
-      <!-- wheels: radius 0.029112741 m, inter-wheel distance b = 0.14 m -->
+      <!-- wheels: radius 0.029112741 m, inter-wheel distance b = 0.14 m; the sphere is the
+           contact, the tyre what you see -->
       <body name="wheel_left" pos="0 0.07 0.029112741">
         <joint name="wheel_left" class="wheel"/>
-        <geom name="wheel_left" class="wheel" size="0.029112741 0.002" zaxis="0 1 0" mass="0.05"/>
+        <geom name="wheel_left" class="wheel" size="0.029112741" mass="0.05"/>
+        <geom name="tyre_left" class="tyre" size="0.029112741 0.008" zaxis="0 1 0" mass="0"/>
       </body>
       <body name="wheel_right" pos="0 -0.07 0.029112741">
         <joint name="wheel_right" class="wheel"/>
-        <geom name="wheel_right" class="wheel" size="0.029112741 0.002" zaxis="0 1 0" mass="0.05"/>
+        <geom name="wheel_right" class="wheel" size="0.029112741" mass="0.05"/>
+        <geom name="tyre_right" class="tyre" size="0.029112741 0.008" zaxis="0 1 0" mass="0"/>
       </body>
       <!-- range-and-bearing emitter/receiver on the body axis -->
       <site name="rab" pos="0 0 0.10" size="0.005" group="4"/>

@@ -112,10 +112,10 @@ def test_motion_law_by_hand():
 
 
 def _messages(sender, ranges, bearings, rho, speed):
+    """Messages from robots whose broadcast density/speed are ``rho``/``speed`` (per robot)."""
     sender = np.asarray(sender)
-    pay = encode(np.asarray(rho, float).ravel(), np.asarray(speed, float).ravel())
-    return Messages(sender, np.asarray(ranges, float), np.asarray(bearings, float),
-                    pay.reshape(*sender.shape, 10))
+    sent = encode(np.asarray(rho, float).ravel(), np.asarray(speed, float).ravel())
+    return Messages(sender, np.asarray(ranges, float), np.asarray(bearings, float), sent)
 
 
 def test_controller_step_zero_senses_only_then_acts():

@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 
+from .. import kernels
 from ..config import RunConfig
 from ..geometry import arena_boxes, pairs_within, proximity
 from .base import State
@@ -104,8 +105,15 @@ class KinematicBackend:
 
     def _state(self, speed: np.ndarray, info: dict) -> State:
         t0 = time.perf_counter()
-        prox = proximity(self.pose, self.angles, self.robot.body_radius, self.robot.prox_range,
-                         self.boxes)
+        if kernels.HAVE_NUMBA:
+            prox = kernels.proximity_rays(np.ascontiguousarray(self.pose[:, 0]),
+                                          np.ascontiguousarray(self.pose[:, 1]),
+                                          np.ascontiguousarray(self.pose[:, 2]), self.angles,
+                                          self.robot.body_radius, self.robot.prox_range,
+                                          self.boxes)
+        else:
+            prox = proximity(self.pose, self.angles, self.robot.body_radius,
+                             self.robot.prox_range, self.boxes)
         info["t_proximity"] = time.perf_counter() - t0
         return State(self.time, self.pose.copy(), speed, prox, info)
 
@@ -118,7 +126,13 @@ class KinematicBackend:
         wheels = np.asarray(wheels, dtype=float).reshape(self.n, 2)
         dt = self.cfg.dt
         planned = integrate_arc(self.pose, wheels, self.robot.wheel_base, dt)
-        pos, contacts = resolve_overlaps(planned[:, :2], self.robot.body_radius, self.boxes)
+        if kernels.HAVE_NUMBA:
+            x, y = planned[:, 0].copy(), planned[:, 1].copy()
+            contacts = kernels.resolve_overlaps(x, y, self.robot.body_radius, self.boxes,
+                                                OVERLAP_TOLERANCE, MAX_RESOLVE_ITERATIONS)
+            pos = np.column_stack([x, y])
+        else:
+            pos, contacts = resolve_overlaps(planned[:, :2], self.robot.body_radius, self.boxes)
         # Forward speed: the commanded one, scaled down where a collision cut the motion.
         want = np.linalg.norm(planned[:, :2] - self.pose[:, :2], axis=1)
         got = np.linalg.norm(pos - self.pose[:, :2], axis=1)

@@ -54,7 +54,10 @@ class DWKNNController:
         valid = m.valid
         p = self.p
         density = sph_density(m.range, valid, p.h)
-        rho_j, v_j = pl.decode(m.payload)
+        # Every receiver reads the same broadcast bytes: decode each sender's once.
+        rho_sent, v_sent = pl.decode(m.sent)
+        src = np.maximum(m.sender, 0)
+        rho_j, v_j = rho_sent[src], v_sent[src]
         vrel = self.relative_speed(m.range, m.sender, v_j)
 
         if obs.step == 0:  # senses and broadcasts only: no density has been received yet
@@ -65,13 +68,18 @@ class DWKNNController:
 
         weights = dwknn_weights(m.range, rho_j) if p.selection == "dwknn" else m.range
         cols = select_k(weights, m.range, m.sender, p.k)  # (N, K)
-        selected = np.zeros(m.sender.shape, dtype=bool)
-        rows, kk = np.nonzero(cols >= 0)
-        selected[rows, cols[rows, kk]] = True
-        links = np.where(cols >= 0, np.take_along_axis(m.sender, np.maximum(cols, 0), axis=1)
-                         if m.sender.shape[1] else -1, -1)
+        selected = cols >= 0
+        if m.sender.shape[1]:
+            c = np.maximum(cols, 0)
+            links = np.where(selected, np.take_along_axis(m.sender, c, axis=1), -1)
+            d_sel = np.take_along_axis(m.range, c, axis=1)
+            b_sel = np.take_along_axis(m.bearing, c, axis=1)
+            v_sel = np.take_along_axis(vrel, c, axis=1)
+        else:
+            links = np.full((n, p.k), -1)
+            d_sel = b_sel = v_sel = np.zeros((n, p.k))
 
-        a = link_vector(m.range, m.bearing, vrel, selected, p.k_s, p.k_d, p.d0)
+        a = link_vector(d_sel, b_sel, v_sel, selected, p.k_s, p.k_d, p.d0)
         a += repulsion_vector(obs.proximity, self.angles, p.k_r, p.L0)
         wheels, v, _ = wheel_speeds(a, p.v_max, p.omega_max, p.k_w, self.robot.wheel_base)
         self.speed = v

@@ -11,7 +11,8 @@ def link_vector(ranges: np.ndarray, bearings: np.ndarray, vrel: np.ndarray,
                 selected: np.ndarray, k_s: float, k_d: float, d0: float) -> np.ndarray:
     """p_i = sum_j [k_s_ij (d_ij - d0) + k_d_ij v_ij] u(theta_ij), (N, 2).
 
-    ``ranges``, ``bearings``, ``vrel`` are (N, M) per message; ``selected`` (N, M) bool.
+    ``ranges``, ``bearings``, ``vrel`` are (N, K) for each robot's selected links and
+    ``selected`` (N, K) bool marks the ones that exist (fewer than K heard: False).
     k_s_ij = k_s / sqrt(d_ij), k_d_ij = k_d sqrt(k_s_ij). A stretched link pulls i to j.
     """
     d = np.maximum(ranges, MIN_RANGE)

@@ -7,11 +7,10 @@ import numpy as np
 
 def m4_kernel(d: np.ndarray, h: float) -> np.ndarray:
     """W(d, h) = sigma f(d/h), sigma = 10 / (7 pi h^2), support 2h. Any shape."""
-    q = np.asarray(d, dtype=float) / h
-    f = np.where(q < 1.0, 0.25 * (2.0 - q) ** 3 - (1.0 - q) ** 3,
-                 np.where(q < 2.0, 0.25 * (2.0 - q) ** 3, 0.0))
-    f = np.where(q < 0, 0.0, f)
-    return 10.0 / (7.0 * np.pi * h * h) * f
+    q = np.abs(np.asarray(d, dtype=float)) / h
+    a = np.maximum(2.0 - q, 0.0)  # the (2-q)^3 piece vanishes from q = 2 on
+    b = np.maximum(1.0 - q, 0.0)  # the (1-q)^3 piece vanishes from q = 1 on
+    return 10.0 / (7.0 * np.pi * h * h) * (0.25 * a * a * a - b * b * b)
 
 
 def sph_density(ranges: np.ndarray, valid: np.ndarray, h: float) -> np.ndarray:

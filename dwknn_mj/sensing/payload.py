@@ -15,8 +15,10 @@ _DTYPE = np.dtype([("rho", "<u2"), ("speed", "<i2"), ("pad", "u1", (6,))])
 
 def encode(density: np.ndarray, speed: np.ndarray) -> np.ndarray:
     """(N,) density and (N,) forward speed (m/s) -> (N, 10) uint8 payloads."""
-    density = np.nan_to_num(np.asarray(density, dtype=float), nan=0.0, posinf=65.535)
-    speed = np.nan_to_num(np.asarray(speed, dtype=float), nan=0.0)
+    density = np.asarray(density, dtype=float)
+    speed = np.asarray(speed, dtype=float)
+    density = np.where(np.isnan(density), 0.0, density)  # +-inf saturate below
+    speed = np.where(np.isnan(speed), 0.0, speed)
     rec = np.zeros(density.shape, dtype=_DTYPE)
     rec["rho"] = np.clip(np.rint(density * 1000.0), 0, 65535).astype(np.uint16)
     rec["speed"] = np.clip(np.rint(speed * 1000.0), -32768, 32767).astype(np.int16)

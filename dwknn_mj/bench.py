@@ -1,0 +1,111 @@
+"""``dwknn bench``: speed and memory of both backends, as figures anyone can rerun.
+
+Each (backend, N) case runs in a fresh process (so its peak memory is its own) after one
+warm-up run (compiles the numba kernels and the MuJoCo model), then ``repeats`` timed
+runs of ``steps`` control steps; medians are reported. Beyond N = 150 the arena grows
+with N so that the paper's robots per square metre (150 / 60 m^2) are kept.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import multiprocessing as mp
+import resource
+import statistics
+import time
+from pathlib import Path
+
+STAGES = ("physics", "proximity", "rab", "controller", "metrics")
+
+
+def bench_config(backend: str, n: int, steps: int, seed: int = 0):
+    """The paper configuration at size ``n`` (arena scaled beyond 150 robots)."""
+    from .config import make_config
+
+    scale = math.sqrt(max(n, 150) / 150)
+    return make_config(n=n, k=3, steps=steps, seed=seed, backend=backend,
+                       width=10.0 * scale, height=6.0 * scale)
+
+
+def _case(backend: str, n: int, steps: int, repeats: int, queue) -> None:
+    from .simulation import simulate
+
+    simulate(bench_config(backend, n, min(steps, 20)))  # warm-up: JIT, model compile
+    rows = []
+    for rep in range(repeats):
+        cfg = bench_config(backend, n, steps, seed=rep)
+        t0 = time.perf_counter()
+        run = simulate(cfg)
+        wall = time.perf_counter() - t0
+        rows.append({"wall": wall, **run.timing})
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    queue.put((rows, peak_mb))
+
+
+def measure(backend: str, n: int, steps: int = 200, repeats: int = 3) -> dict:
+    """Median figures for one case, measured in a fresh process."""
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+    p = ctx.Process(target=_case, args=(backend, n, steps, repeats, q))
+    p.start()
+    rows, peak_mb = q.get()
+    p.join()
+    per_step = {k: statistics.median(r[k] for r in rows) * 1000.0 / steps
+                for k in ("wall", *STAGES)}
+    total = per_step["wall"]
+    out = {"backend": backend, "n": n, "steps": steps, "repeats": repeats,
+           "ms_per_step": total, "robot_steps_per_s": n * 1000.0 / total,
+           "real_time_factor": 100.0 / total,  # 0.1 s of simulated time per step
+           "run_2000_steps_s": total * 2.0, "peak_mb": peak_mb}
+    for k in STAGES:
+        out[f"{k}_ms"] = per_step[k]
+    out["other_ms"] = total - sum(per_step[k] for k in STAGES)
+    out["python_share"] = (total - per_step["physics"] - per_step["proximity"]) / total
+    return out
+
+
+def format_table(rows: list[dict]) -> str:
+    head = (f"{'backend':<10}{'N':>6}{'ms/step':>9}{'robot-steps/s':>15}{'RTF':>7}"
+            f"{'2000 st [s]':>12}{'physics':>9}{'prox':>7}{'rab':>7}{'ctrl':>7}{'metr':>7}"
+            f"{'other':>7}{'python':>8}{'peak MB':>9}")
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(
+            f"{r['backend']:<10}{r['n']:>6}{r['ms_per_step']:>9.2f}{r['robot_steps_per_s']:>15,.0f}"
+            f"{r['real_time_factor']:>7.1f}{r['run_2000_steps_s']:>12.1f}{r['physics_ms']:>9.2f}"
+            f"{r['proximity_ms']:>7.2f}{r['rab_ms']:>7.2f}{r['controller_ms']:>7.2f}"
+            f"{r['metrics_ms']:>7.2f}{r['other_ms']:>7.2f}{100 * r['python_share']:>7.0f}%"
+            f"{r['peak_mb']:>9.0f}")
+    return "\n".join(lines)
+
+
+DEFAULT_STEPS = {"kinematic": 2000, "dynamic": 300}
+
+
+def run_bench(backends: list[str], sizes: list[int], steps: int | None = None,
+              repeats: int = 3, csv_path: str | None = None) -> list[dict]:
+    """Measure every (backend, N), print the table (and write a CSV), return the rows.
+
+    ``steps`` defaults to a whole 2000-step paper run on the kinematic backend (the swarm
+    gets denser and slower to sense as it aggregates) and 300 steps on the dynamic one.
+    """
+    rows = []
+    for backend in backends:
+        for n in sizes:
+            rows.append(measure(backend, n, steps or DEFAULT_STEPS[backend], repeats))
+            print(format_table(rows[-1:]).splitlines()[-1] if len(rows) > 1 else
+                  format_table(rows), flush=True)
+    print()
+    print(f"medians of {repeats} runs each; per control step (0.1 s "
+          "simulated). physics = backend stepping (MuJoCo, or arcs + collisions), prox = "
+          "proximity rays, python = share of the step outside physics and rays.")
+    print(format_table(rows))
+    if csv_path:
+        Path(csv_path).parent.mkdir(parents=True, exist_ok=True)
+        with open(csv_path, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+        print(f"wrote {csv_path}")
+    return rows

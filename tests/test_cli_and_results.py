@@ -1,0 +1,109 @@
+"""The dwknn command end to end: run folders, bad input, determinism, interrupts."""
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from dwknn_mj.cli import main
+from dwknn_mj.results import load_run
+
+PY = [sys.executable, "-m", "dwknn_mj.cli"]
+
+
+def test_run_writes_the_documented_files(tmp_path):
+    out = tmp_path / "r"
+    assert main(["run", "-n", "12", "-k", "2", "--steps", "30", "--seed", "3", "--out", str(out),
+                 "--set", "d0=0.25", "--quiet"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["config.json", "metrics.csv", "status.json",
+                                                     "trajectory.npz"]
+    meta = json.loads((out / "config.json").read_text())
+    assert meta["config"]["controller"]["d0"] == 0.25 and meta["config"]["seed"] == 3
+    assert {"mujoco", "numpy", "dwknn_mj"} <= set(meta["versions"])
+    rows = list(csv.reader(open(out / "metrics.csv")))
+    assert rows[0] == ["step", "fw", "fag", "amde", "clusters", "largest_cluster"]
+    assert len(rows) == 32 and rows[1][1] == "nan" and rows[1][3] == "nan"
+    r = load_run(out)
+    assert r["pose"].shape == (31, 12, 3) and r["links"].shape == (31, 12, 2)
+    assert np.all(r["links"][0] == -1) and np.all(r["links"][1:] >= -1)
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["-n", "0"], "'n' = 0"),
+    (["-n", "5", "-k", "5"], "1 <= k <= n-1 = 4"),
+    (["--set", "h=-1"], "'h' = -1.0"),
+    (["--set", "gain=3"], "unknown parameter 'gain'"),
+    (["-n", "4000"], "'n' = 4000"),
+    (["--set", "timestep=0"], "'timestep'"),
+])
+def test_bad_input_exits_2_and_writes_nothing(tmp_path, args, needle):
+    out = tmp_path / "r"
+    p = subprocess.run(PY + ["run", "--out", str(out), *args], capture_output=True, text=True)
+    assert p.returncode == 2
+    assert needle in p.stderr
+    assert not out.exists()
+
+
+def test_unknown_option_exits_2():
+    p = subprocess.run(PY + ["run", "--frobnicate"], capture_output=True, text=True)
+    assert p.returncode == 2 and "unrecognized arguments" in p.stderr
+
+
+def test_refuses_a_non_empty_folder_unless_overwrite(tmp_path):
+    out = tmp_path / "r"
+    out.mkdir()
+    (out / "precious.txt").write_text("keep me")
+    assert main(["run", "-n", "5", "-k", "2", "--steps", "3", "--out", str(out), "--quiet"]) == 2
+    assert (out / "precious.txt").read_text() == "keep me"
+    assert main(["run", "-n", "5", "-k", "2", "--steps", "3", "--out", str(out), "--quiet",
+                 "--overwrite"]) == 0
+    assert not (out / "precious.txt").exists() and (out / "metrics.csv").exists()
+
+
+@pytest.mark.parametrize("backend, n, steps", [("kinematic", 30, 150), ("dynamic", 12, 60)])
+def test_same_seed_bit_identical_files(tmp_path, backend, n, steps):
+    outs = []
+    for rep in range(2):
+        out = tmp_path / f"r{rep}"
+        assert main(["run", "--backend", backend, "-n", str(n), "-k", "3", "--steps", str(steps),
+                     "--seed", "5", "--out", str(out), "--quiet"]) == 0
+        outs.append(out)
+    for name in ("metrics.csv", "trajectory.npz"):
+        assert (outs[0] / name).read_bytes() == (outs[1] / name).read_bytes()
+    out = tmp_path / "other"
+    main(["run", "--backend", backend, "-n", str(n), "-k", "3", "--steps", str(steps),
+          "--seed", "6", "--out", str(out), "--quiet"])
+    assert (out / "metrics.csv").read_bytes() != (outs[0] / "metrics.csv").read_bytes()
+
+
+def test_sigterm_mid_run_leaves_nothing_that_looks_complete(tmp_path):
+    out = tmp_path / "r"
+    out.mkdir()
+    (out / "old.txt").write_text("previous results")
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    p = subprocess.Popen(PY + ["run", "--backend", "dynamic", "-n", "50", "--steps", "100000",
+                               "--out", str(out), "--overwrite", "--quiet"], env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(4)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130 and "interrupted" in err
+    assert (out / "old.txt").read_text() == "previous results"  # untouched
+    assert not (out / "metrics.csv").exists()
+    assert not [q for q in tmp_path.iterdir() if q.name.startswith(".")]  # no staging left
+
+
+def test_model_command_writes_loadable_mjcf(tmp_path):
+    import mujoco
+
+    out = tmp_path / "w.xml"
+    assert main(["model", "-n", "9", "--seed", "2", "--out", str(out)]) == 0
+    m = mujoco.MjModel.from_xml_path(str(out))
+    assert m.nu == 18
+    assert main(["model", "-n", "9", "--out", str(out)]) == 2  # exists, no --overwrite

@@ -296,6 +296,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from .results import OutputError
 
+    if args.command in ("render", "figure2", "plot") or getattr(args, "video", None):
+        # MuJoCo fixes its GL backend when first imported: choose it before anything does.
+        from .render.gl import RenderUnavailable, select_gl
+
+        try:
+            select_gl()
+        except RenderUnavailable as exc:
+            print(f"dwknn {args.command}: error: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
     try:
         return int(args.func(args) or 0)
     except (ConfigError, OutputError, FileNotFoundError) as exc:

@@ -129,23 +129,23 @@ class DynamicBackend:
             else self._raycast(pose)
         t_prox = time.perf_counter() - t0
         rim = v[self.wheel_dof] * self.robot.wheel_radius
-        info = {"contacts": int(d.ncon), "wheel_rim_speed": rim,
-                "penetration": self._robot_penetration(),
+        body_contacts, depth = self._body_contacts()
+        info = {"contacts": body_contacts, "wheel_rim_speed": rim, "penetration": depth,
                 "tilt_deg": float(np.degrees(np.arccos(np.clip(self.tilt_cos().min(), -1, 1)))),
                 "t_proximity": t_prox}
         return State(self.time, pose, speed, prox, info)
 
-    def _robot_penetration(self) -> float:
-        """Deepest chassis contact (m, >= 0): robot-robot or robot-wall interpenetration."""
+    def _body_contacts(self) -> tuple[int, float]:
+        """Bumper contacts (robot-robot and robot-wall) now, and the deepest of them (m)."""
         d = self.data
         if d.ncon == 0:
-            return 0.0
+            return 0, 0.0
         c = d.contact
         g1, g2 = c.geom1[: d.ncon], c.geom2[: d.ncon]
         mask = self._chassis[g1] | self._chassis[g2]
         if not np.any(mask):
-            return 0.0
-        return float(max(0.0, -np.min(c.dist[: d.ncon][mask])))
+            return 0, 0.0
+        return int(mask.sum()), float(max(0.0, -np.min(c.dist[: d.ncon][mask])))
 
     def _rangefinders(self) -> np.ndarray:
         m, d = self.model, self.data

@@ -76,3 +76,19 @@ def write_mjcf(cfg: RunConfig, poses: np.ndarray, path: str | Path) -> Path:
     tmp.write_text(xml)
     tmp.replace(path)
     return path
+
+
+def root_qpos_addresses(model: mujoco.MjModel, n: int) -> np.ndarray:
+    """(N,) qpos address of each robot's free joint."""
+    return np.array([model.joint(robot_prefix(i) + "root").qposadr[0] for i in range(n)])
+
+
+def set_planar_poses(qpos: np.ndarray, qadr: np.ndarray, poses: np.ndarray) -> None:
+    """Write poses (N, 3) x, y, yaw into the free joints: on the floor, upright."""
+    qpos[qadr] = poses[:, 0]
+    qpos[qadr + 1] = poses[:, 1]
+    qpos[qadr + 2] = 0.0
+    qpos[qadr + 3] = np.cos(poses[:, 2] / 2)
+    qpos[qadr + 4] = 0.0
+    qpos[qadr + 5] = 0.0
+    qpos[qadr + 6] = np.sin(poses[:, 2] / 2)

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..config import RunConfig
 from ..geometry import arena_boxes, proximity_candidates
-from ..world import build_spec, robot_prefix
+from ..world import build_spec, robot_prefix, root_qpos_addresses, set_planar_poses
 from .base import PhysicsError, State
 
 BROADPHASE_MARGIN = 0.01  # m
@@ -56,9 +56,8 @@ class DynamicBackend:
         m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
         self.model, self.data = m, mujoco.MjData(m)
         n = self.n
-        jnt = [m.joint(robot_prefix(i) + "root") for i in range(n)]
-        self.qadr = np.array([j.qposadr[0] for j in jnt])
-        self.dadr = np.array([j.dofadr[0] for j in jnt])
+        self.qadr = root_qpos_addresses(m, n)
+        self.dadr = np.array([m.joint(robot_prefix(i) + "root").dofadr[0] for i in range(n)])
         self.body = np.array([m.body(robot_prefix(i) + "footbot").id for i in range(n)])
         self.act = np.array([[m.actuator(robot_prefix(i) + s).id for s in ("wheel_left", "wheel_right")]
                              for i in range(n)])
@@ -79,14 +78,7 @@ class DynamicBackend:
             self._compile(poses)
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
-        q = d.qpos
-        q[self.qadr] = poses[:, 0]
-        q[self.qadr + 1] = poses[:, 1]
-        q[self.qadr + 2] = 0.0
-        q[self.qadr + 3] = np.cos(poses[:, 2] / 2)
-        q[self.qadr + 4] = 0.0
-        q[self.qadr + 5] = 0.0
-        q[self.qadr + 6] = np.sin(poses[:, 2] / 2)
+        set_planar_poses(d.qpos, self.qadr, poses)
         mujoco.mj_forward(m, d)
         self._warnings = np.array([w.number for w in d.warning])
         self.time = 0.0

@@ -38,7 +38,9 @@ class SwarmRenderer:
         select_gl()
         import mujoco
 
-        from ..world import build_spec, robot_prefix
+        from ..world import build_spec, robot_prefix, root_qpos_addresses, set_planar_poses
+
+        self._set_poses = set_planar_poses
 
         for c in cameras:
             if c not in CAMERAS:
@@ -65,7 +67,7 @@ class SwarmRenderer:
         self.opt.sitegroup[:] = 0
         self.opt.geomgroup[:] = [1, 1, 1, 0, 0, 0]
         m = self.model
-        self.qadr = np.array([m.joint(robot_prefix(i) + "root").qposadr[0] for i in range(cfg.n)])
+        self.qadr = root_qpos_addresses(m, cfg.n)
         self.chassis = np.array([m.geom(robot_prefix(i) + "chassis").id for i in range(cfg.n)])
         # Density scale: the M4 kernel's value at zero distance is sigma; a robot in a
         # crowd reaches a few sigma. Fixed per video so colours mean the same throughout.
@@ -79,14 +81,7 @@ class SwarmRenderer:
         self.trail: list[np.ndarray] = []
 
     def _pose(self, pose: np.ndarray) -> None:
-        q = self.data.qpos
-        q[self.qadr] = pose[:, 0]
-        q[self.qadr + 1] = pose[:, 1]
-        q[self.qadr + 2] = 0.0
-        q[self.qadr + 3] = np.cos(pose[:, 2] / 2)
-        q[self.qadr + 4] = 0.0
-        q[self.qadr + 5] = 0.0
-        q[self.qadr + 6] = np.sin(pose[:, 2] / 2)
+        self._set_poses(self.data.qpos, self.qadr, pose)
         self.mj.mj_kinematics(self.model, self.data)
         self.mj.mj_camlight(self.model, self.data)  # camera frames: not part of kinematics
 

@@ -175,7 +175,7 @@ def cmd_render(args: argparse.Namespace) -> int:
 
     n = render_run(args.run_dir, args.out, fps=args.fps, every=args.every, width=args.width,
                    height=args.height, cameras=args.camera, trails=args.trails,
-                   links=not args.no_links, overwrite=args.overwrite)
+                   links=not args.no_links, overwrite=args.overwrite, show_rays=args.show_rays)
     print(f"wrote {n} frames to {args.out}")
     return 0
 
@@ -252,6 +252,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="camera (repeatable: several cameras tile one frame); default top")
     p.add_argument("--trails", type=int, default=0, metavar="STEPS", help="trail length in steps")
     p.add_argument("--no-links", action="store_true", help="hide the DW-KNN links")
+    p.add_argument("--show-rays", action="store_true",
+                   help="draw the 24 proximity rays and sites (slow: off by default)")
     p.add_argument("--overwrite", action="store_true")
     _video_args(p)
     p.set_defaults(func=cmd_render)

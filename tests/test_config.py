@@ -47,3 +47,11 @@ def test_unknown_names_suggest_the_closest():
         make_config(overrides={"wheel_radius": 0.1})
     with pytest.raises(ConfigError, match="cannot read 'abc' as int"):
         make_config(overrides={"n": "abc"})
+
+
+def test_unknown_key_in_a_toml_file(tmp_path):
+    f = tmp_path / "c.toml"
+    f.write_text("[controller]\nk_ss = 2.0\n")
+    with pytest.raises(ConfigError, match="unknown parameter 'controller.k_ss'; did you mean "
+                                          "'controller.k_s'"):
+        make_config(f)

@@ -32,7 +32,8 @@ class SwarmRenderer:
     """Renders poses (N, 3) + links (N, K) + density (N,) into RGB frames."""
 
     def __init__(self, cfg: RunConfig, width: int = 640, height: int = 480,
-                 cameras: list[str] | tuple[str, ...] = ("top",), density_max: float | None = None):
+                 cameras: list[str] | tuple[str, ...] = ("top",), density_max: float | None = None,
+                 show_rays: bool = False):
         from .gl import select_gl
 
         select_gl()
@@ -63,8 +64,12 @@ class SwarmRenderer:
         self.data = mujoco.MjData(self.model)
         self.renderer = mujoco.Renderer(self.model, height, width, max_geom=20000)
         self.opt = mujoco.MjvOption()
-        self.opt.flags[mujoco.mjtVisFlag.mjVIS_RANGEFINDER] = False
+        # Rays and ring sites are off by default: drawn, they dominate frame time.
+        self.show_rays = show_rays
+        self.opt.flags[mujoco.mjtVisFlag.mjVIS_RANGEFINDER] = show_rays
         self.opt.sitegroup[:] = 0
+        if show_rays:
+            self.opt.sitegroup[4] = 1
         self.opt.geomgroup[:] = [1, 1, 1, 0, 0, 0]
         m = self.model
         self.qadr = root_qpos_addresses(m, cfg.n)
@@ -84,6 +89,8 @@ class SwarmRenderer:
         self._set_poses(self.data.qpos, self.qadr, pose)
         self.mj.mj_kinematics(self.model, self.data)
         self.mj.mj_camlight(self.model, self.data)  # camera frames: not part of kinematics
+        if self.show_rays:  # the rangefinders draw from sensordata
+            self.mj.mj_sensorPos(self.model, self.data)
 
     def _add_geom(self, scene, gtype, size, pos, rgba, a=None, b=None, width=0.0) -> None:
         if scene.ngeom >= scene.maxgeom:

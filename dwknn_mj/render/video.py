@@ -72,13 +72,14 @@ def _check_size(width: int, height: int, every: int) -> None:
 
 def render_run(run_dir: str | Path, out: str | Path, fps: float = 20.0, every: int = 5,
                width: int = 640, height: int = 480, cameras: list[str] | None = None,
-               trails: int = 0, links: bool = True, overwrite: bool = False) -> int:
+               trails: int = 0, links: bool = True, overwrite: bool = False,
+               show_rays: bool = False) -> int:
     """Render a finished run folder to ``out``; returns the number of frames."""
     out = check_video_path(out, overwrite)
     _check_size(width, height, every)
     run = load_run(run_dir)
     cfg = RunConfig.from_dict(run["meta"]["config"])
-    r = SwarmRenderer(cfg, width, height, cameras or ["top"])
+    r = SwarmRenderer(cfg, width, height, cameras or ["top"], show_rays=show_rays)
     writer = VideoWriter(out, fps)
     try:
         for t in range(0, len(run["pose"]), every):

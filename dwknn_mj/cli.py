@@ -298,7 +298,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from .results import OutputError
 
-    if args.command in ("render", "figure2", "plot") or getattr(args, "video", None):
+    if args.command == "render" or getattr(args, "video", None):
         # MuJoCo fixes its GL backend when first imported: choose it before anything does.
         from .render.gl import RenderUnavailable, select_gl
 

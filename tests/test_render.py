@@ -10,7 +10,7 @@ from dwknn_mj.config import ConfigError, make_config
 
 from .conftest import GL_BACKEND
 
-pytestmark = pytest.mark.skipif(GL_BACKEND is None, reason="no offscreen GL on this machine")
+needs_gl = pytest.mark.skipif(GL_BACKEND is None, reason="no offscreen GL on this machine")
 W, H = 320, 240
 
 
@@ -22,6 +22,7 @@ def project(cfg, x, y, z):
     return int(round(W / 2 + x * scale)), int(round(H / 2 - y * scale))
 
 
+@needs_gl
 def test_robots_links_and_background_where_they_belong():
     from dwknn_mj.render.scene import SwarmRenderer
 
@@ -48,6 +49,7 @@ def test_robots_links_and_background_where_they_belong():
     r.close()
 
 
+@needs_gl
 @pytest.mark.parametrize("ext", ["mp4", "gif"])
 def test_video_of_a_run_decodes_to_the_expected_frames(tmp_path, ext):
     from dwknn_mj.cli import main
@@ -62,6 +64,7 @@ def test_video_of_a_run_decodes_to_the_expected_frames(tmp_path, ext):
     assert frames[0].shape[:2] == (128, 320)  # two cameras side by side
 
 
+@needs_gl
 def test_live_video_while_running(tmp_path):
     from dwknn_mj.cli import main
 
@@ -72,6 +75,7 @@ def test_live_video_while_running(tmp_path):
     assert len(iio.mimread(out)) == 6
 
 
+@needs_gl
 def test_bad_video_requests_are_clear_errors(tmp_path):
     from dwknn_mj.render.video import render_run
 
@@ -83,7 +87,7 @@ def test_bad_video_requests_are_clear_errors(tmp_path):
         SwarmRenderer(make_config(n=2, k=1), 64, 64, ["side"])
 
 
-def test_figure2_png_and_pdf(tmp_path):
+def test_figure2_png_and_pdf_need_no_gl(tmp_path):
     from dwknn_mj.cli import main
 
     run = tmp_path / "run"
@@ -93,3 +97,15 @@ def test_figure2_png_and_pdf(tmp_path):
     img = iio.imread(tmp_path / "fig2.png")
     assert img.shape[0] > 300 and img.shape[1] > 1000
     assert (tmp_path / "fig2.pdf").read_bytes()[:4] == b"%PDF"
+
+
+def test_no_gl_gives_one_message_saying_what_to_install(monkeypatch):
+    from dwknn_mj.render import gl
+
+    assert gl.gl_works("no-such-backend") is False
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    monkeypatch.setattr(gl, "gl_works", lambda backend: False)
+    monkeypatch.delitem(__import__("sys").modules, "mujoco.rendering.classic.gl_context",
+                        raising=False)
+    with pytest.raises(gl.RenderUnavailable, match="libegl1.*libosmesa6"):
+        gl.select_gl()

@@ -53,11 +53,13 @@ def measure(backend: str, n: int, steps: int = 200, repeats: int = 3) -> dict:
     p.join()
     per_step = {k: statistics.median(r[k] for r in rows) * 1000.0 / steps
                 for k in ("wall", *STAGES)}
+    setup_s = statistics.median(r["setup"] for r in rows)
+    per_step["wall"] -= setup_s * 1000.0 / steps  # model build is reported apart
     total = per_step["wall"]
     out = {"backend": backend, "n": n, "steps": steps, "repeats": repeats,
            "ms_per_step": total, "robot_steps_per_s": n * 1000.0 / total,
            "real_time_factor": 100.0 / total,  # 0.1 s of simulated time per step
-           "run_2000_steps_s": total * 2.0, "peak_mb": peak_mb}
+           "run_2000_steps_s": total * 2.0, "setup_s": setup_s, "peak_mb": peak_mb}
     for k in STAGES:
         out[f"{k}_ms"] = per_step[k]
     out["other_ms"] = total - sum(per_step[k] for k in STAGES)
@@ -68,7 +70,7 @@ def measure(backend: str, n: int, steps: int = 200, repeats: int = 3) -> dict:
 def format_table(rows: list[dict]) -> str:
     head = (f"{'backend':<10}{'N':>6}{'ms/step':>9}{'robot-steps/s':>15}{'RTF':>7}"
             f"{'2000 st [s]':>12}{'physics':>9}{'prox':>7}{'rab':>7}{'ctrl':>7}{'metr':>7}"
-            f"{'other':>7}{'python':>8}{'peak MB':>9}")
+            f"{'other':>7}{'python':>8}{'setup s':>8}{'peak MB':>9}")
     lines = [head, "-" * len(head)]
     for r in rows:
         lines.append(
@@ -76,7 +78,7 @@ def format_table(rows: list[dict]) -> str:
             f"{r['real_time_factor']:>7.1f}{r['run_2000_steps_s']:>12.1f}{r['physics_ms']:>9.2f}"
             f"{r['proximity_ms']:>7.2f}{r['rab_ms']:>7.2f}{r['controller_ms']:>7.2f}"
             f"{r['metrics_ms']:>7.2f}{r['other_ms']:>7.2f}{100 * r['python_share']:>7.0f}%"
-            f"{r['peak_mb']:>9.0f}")
+            f"{r['setup_s']:>8.2f}{r['peak_mb']:>9.0f}")
     return "\n".join(lines)
 
 
@@ -99,7 +101,8 @@ def run_bench(backends: list[str], sizes: list[int], steps: int | None = None,
     print()
     print(f"medians of {repeats} runs each; per control step (0.1 s "
           "simulated). physics = backend stepping (MuJoCo, or arcs + collisions), prox = "
-          "proximity rays, python = share of the step outside physics and rays.")
+          "proximity rays, python = share of the step outside physics and rays; setup = model "
+          "build and reset, once per run, not in the per-step figures.")
     print(format_table(rows))
     if csv_path:
         Path(csv_path).parent.mkdir(parents=True, exist_ok=True)

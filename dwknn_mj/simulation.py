@@ -33,7 +33,7 @@ class Run:
     density  (S+1, N) each robot's own density estimate
     speed    (S+1, N) commanded forward speed
     metrics  columns of metrics.csv, each (S+1,)
-    timing   seconds spent per stage over the whole run
+    timing   seconds spent per stage over the whole run (setup: model build and reset)
     health   counters from the backend (contacts, penetration, slip, tilt)
     """
 
@@ -77,13 +77,15 @@ def simulate(cfg: RunConfig, progress: Callable[[int, int], None] | None = None,
     links = np.full((steps + 1, n, k), -1, dtype=np.int32)
     density = np.empty((steps + 1, n))
     speed = np.empty((steps + 1, n))
-    t = {"physics": 0.0, "proximity": 0.0, "rab": 0.0, "controller": 0.0, "metrics": 0.0}
+    t = {"setup": 0.0, "physics": 0.0, "proximity": 0.0, "rab": 0.0, "controller": 0.0,
+         "metrics": 0.0}
     health = {"max_penetration": 0.0, "max_tilt_deg": 0.0, "contacts": 0, "slip_samples": 0,
               "slip_sum": 0.0, "slip_max": 0.0}
     try:
         t0 = time.perf_counter()
-        state = backend.reset(poses, cfg.seed)
-        t["physics"] += time.perf_counter() - t0
+        state = backend.reset(poses, cfg.seed)  # builds and compiles the MuJoCo model
+        t["setup"] = time.perf_counter() - t0
+        t["proximity"] -= state.info.get("t_proximity", 0.0)  # the reset's rays are setup too
         for step in range(steps + 1):
             t["proximity"] += state.info.get("t_proximity", 0.0)
             t0 = time.perf_counter()

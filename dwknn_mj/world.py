@@ -26,6 +26,10 @@ def models_dir() -> Path:
     raise FileNotFoundError("models/footbot.xml not found next to the dwknn_mj package")
 
 
+GROUP = 32  # robots per intermediate spec (see build_spec)
+GROUP_PREFIX = "fb"
+
+
 def robot_prefix(i: int) -> str:
     """Name prefix of robot ``i`` inside the composed world."""
     return f"fb{i:04d}/"
@@ -57,12 +61,23 @@ def build_spec(cfg: RunConfig, poses: np.ndarray) -> mujoco.MjSpec:
     half = max(cfg.arena.width / 2 / (4 / 3), cfg.arena.height / 2) + 0.3
     spec.camera("top").pos = [0, 0, half / math.tan(math.radians(22.5))]
 
+    # Each attach costs time in proportion to what the parent already holds, so attaching
+    # N robots one by one is quadratic (30 s for N = 1000). Robots are attached in groups of
+    # GROUP into small specs, and the groups into the arena: 1.6 s for N = 1000. Names come
+    # out as fbNNNN/<element>: the robot's prefix is "NNNN/", its group's "fb".
     robot = mujoco.MjSpec.from_file(str(mdir / "footbot.xml"))
-    spec.copy_during_attach = True  # one robot spec, attached as N independent copies
     body = robot.body("footbot")
-    for i, (x, y, yaw) in enumerate(np.asarray(poses, dtype=float)):
-        frame = spec.worldbody.add_frame(pos=[x, y, 0.0], quat=yaw_quat(yaw))
-        frame.attach_body(body, robot_prefix(i), "")
+    spec.copy_during_attach = True  # one robot spec, attached as independent copies
+    poses = np.asarray(poses, dtype=float)
+    for g0 in range(0, len(poses), GROUP):
+        group = mujoco.MjSpec()
+        group.copy_during_attach = True
+        group.default.name = f"group{g0 // GROUP}"  # unique, so the exported MJCF loads
+        for i in range(g0, min(g0 + GROUP, len(poses))):
+            x, y, yaw = poses[i]
+            frame = group.worldbody.add_frame(pos=[x, y, 0.0], quat=yaw_quat(yaw))
+            frame.attach_body(body, robot_prefix(i)[len(GROUP_PREFIX):], "")
+        spec.attach(group, frame=spec.worldbody.add_frame(), prefix=GROUP_PREFIX)
     return spec
 
 

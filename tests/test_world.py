@@ -33,15 +33,18 @@ def test_footbot_file_matches_the_spec():
 
 
 def test_world_of_n_robots_loads_in_stock_mujoco(tmp_path):
-    cfg = make_config(n=7, width=4.0, height=3.0)
-    poses = np.array([[i * 0.4 - 1.2, 0.2, 0.1 * i] for i in range(7)])
+    n = 40  # more than one attach group (world.GROUP = 32)
+    cfg = make_config(n=n, width=4.0, height=3.0)
+    poses = np.array([[(i % 8) * 0.4 - 1.4, (i // 8) * 0.4 - 0.8, 0.1 * i] for i in range(n)])
     path = write_mjcf(cfg, poses, tmp_path / "w.xml")
     m = mujoco.MjModel.from_xml_path(str(path))
-    assert m.nu == 14 and m.nsensor == 7 * 24
+    assert m.nu == 2 * n and m.nsensor == n * 24
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)
-    assert d.xpos[m.body("fb0003/footbot").id][:2] == pytest.approx([0.0, 0.2])
+    for i in (3, 35):
+        assert d.xpos[m.body(f"fb{i:04d}/footbot").id][:2] == pytest.approx(poses[i, :2])
     assert m.geom("wall_east").pos[0] == pytest.approx(2.025)
+    assert m.body_subtreemass[m.body("fb0039/footbot").id] == pytest.approx(1.6)
     root = ET.parse(path).getroot()
     assert root.tag == "mujoco"
 

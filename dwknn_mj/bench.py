@@ -12,7 +12,6 @@ import csv
 import math
 import multiprocessing as mp
 import resource
-import statistics
 import time
 from pathlib import Path
 
@@ -51,9 +50,10 @@ def measure(backend: str, n: int, steps: int = 200, repeats: int = 3) -> dict:
     p.start()
     rows, peak_mb = q.get()
     p.join()
-    per_step = {k: statistics.median(r[k] for r in rows) * 1000.0 / steps
-                for k in ("wall", *STAGES)}
-    setup_s = statistics.median(r["setup"] for r in rows)
+    # The run of median wall time, so that its stages add up to its total.
+    med = sorted(rows, key=lambda r: r["wall"] - r["setup"])[len(rows) // 2]
+    per_step = {k: med[k] * 1000.0 / steps for k in ("wall", *STAGES)}
+    setup_s = med["setup"]
     per_step["wall"] -= setup_s * 1000.0 / steps  # model build is reported apart
     total = per_step["wall"]
     out = {"backend": backend, "n": n, "steps": steps, "repeats": repeats,

@@ -149,6 +149,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     try:
         run = simulate(cfg, progress=progress, on_step=video.on_step if video else None)
     except PhysicsError as exc:
+        if video:
+            video.abort()
         write_failure(cfg, out, "failed", str(exc))
         print(f"dwknn run: physics failure: {exc}; recorded in {out}/status.json", file=sys.stderr)
         return EXIT_PHYSICS

@@ -81,9 +81,9 @@ def _scan(x, y, r2, cell, order, start, nx, ny, x0, y0, counts, indices, dist, w
 
 
 @njit
-def neighbours_csr(x, y, r):
-    """All ordered pairs with centre distance < r, as CSR (indptr, indices, dist); each
-    row sorted by neighbour id."""
+def neighbours_csr(x, y, r, sort_rows=True):
+    """All ordered pairs with centre distance < r, as CSR (indptr, indices, dist); with
+    ``sort_rows`` each row is sorted by neighbour id (otherwise in grid order)."""
     n = len(x)
     cell = max(r, 1e-9)
     if n:  # keep the grid small when points are spread far apart
@@ -101,7 +101,7 @@ def neighbours_csr(x, y, r):
     dist = np.empty(counts[n], np.float64)
     _scan(x, y, r2, cell, order, start, nx, ny, x0, y0, counts, indices, dist, True)
     # Sort each row by neighbour id (insertion sort: rows are short).
-    for i in range(n):
+    for i in range(n if sort_rows else 0):
         a, b = counts[i], counts[i + 1]
         for p in range(a + 1, b):
             kj = indices[p]
@@ -229,7 +229,7 @@ def proximity_rays(x, y, yaw, angles, radius, max_range, boxes):
     n = len(x)
     nr = len(angles)
     out = np.full((n, nr), np.inf)
-    indptr, idx, dist = neighbours_csr(x, y, 2 * radius + max_range)
+    indptr, idx, dist = neighbours_csr(x, y, 2 * radius + max_range, False)
     r2 = radius * radius
     for i in range(n):
         near_box = np.zeros(len(boxes), np.bool_)
@@ -279,7 +279,7 @@ def proximity_rays(x, y, yaw, angles, radius, max_range, boxes):
 @njit
 def true_density(x, y, h):
     """SPH density from true distances to all robots within 2h (M4 kernel); (N,)."""
-    indptr, idx, dist = neighbours_csr(x, y, 2 * h)
+    indptr, idx, dist = neighbours_csr(x, y, 2 * h, False)
     n = len(x)
     sigma = 10.0 / (7.0 * math.pi * h * h)
     rho = np.zeros(n)
@@ -395,7 +395,7 @@ def resolve_overlaps(x, y, radius, boxes, tol, max_iter):
     lim = 2 * radius - tol
     for it in range(max_iter):
         moved = False
-        indptr, idx, dist = neighbours_csr(x, y, lim)
+        indptr, idx, dist = neighbours_csr(x, y, lim, False)
         px = np.zeros(n)
         py = np.zeros(n)
         for i in range(n):
@@ -456,3 +456,77 @@ def resolve_overlaps(x, y, radius, boxes, tol, max_iter):
         if not moved:
             break
     return contacts
+
+
+@njit
+def link_metrics(x, y, links, h, d0):
+    """(AWD, AMDE) over the selected links (N, K), -1 ignored; NaN when there is none.
+    Same definitions as metrics.awd and metrics.amde (true densities, true distances)."""
+    rho = true_density(x, y, h)
+    s_w = 0.0
+    s_e = 0.0
+    count = 0
+    for i in range(links.shape[0]):
+        for kk in range(links.shape[1]):
+            j = links[i, kk]
+            if j < 0:
+                continue
+            d = math.sqrt((x[j] - x[i]) ** 2 + (y[j] - y[i]) ** 2)
+            s_w += rho[j] * d
+            s_e += abs(d - d0)
+            count += 1
+    if count == 0:
+        return np.nan, np.nan
+    return s_w / count, s_e / count
+
+
+@njit
+def select_k(weights, ranges, sender, k):
+    """Same contract as control.selection.select_k: per row, the columns of the K messages
+    with the smallest (weight, range, sender id), -1 where fewer; O(M K) per row."""
+    n, m = sender.shape
+    out = np.full((n, k), -1, np.int64)
+    for i in range(n):
+        filled = 0
+        for c in range(m):
+            s = sender[i, c]
+            if s < 0:
+                continue
+            w, d = weights[i, c], ranges[i, c]
+            # Insert c into the sorted prefix out[i, :filled] (at most k kept).
+            pos = filled
+            while pos > 0:
+                q = out[i, pos - 1]
+                wq, dq, sq = weights[i, q], ranges[i, q], sender[i, q]
+                if w < wq or (w == wq and (d < dq or (d == dq and s < sq))):
+                    pos -= 1
+                else:
+                    break
+            if pos >= k:
+                continue
+            last = min(filled, k - 1)
+            for t in range(last, pos, -1):
+                out[i, t] = out[i, t - 1]
+            out[i, pos] = c
+            if filled < k:
+                filled += 1
+    return out
+
+
+@njit
+def sph_density(ranges, sender, h):
+    """Same as control.sph.sph_density with valid = sender >= 0; (N,)."""
+    n, m = sender.shape
+    sigma = 10.0 / (7.0 * math.pi * h * h)
+    rho = np.zeros(n)
+    for i in range(n):
+        s = 0.0
+        for c in range(m):
+            if sender[i, c] < 0:
+                continue
+            q = abs(ranges[i, c]) / h
+            a = max(2.0 - q, 0.0)
+            b = max(1.0 - q, 0.0)
+            s += 0.25 * a * a * a - b * b * b
+        rho[i] = sigma * s
+    return rho

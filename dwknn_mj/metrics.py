@@ -98,6 +98,10 @@ def step_metrics(pos: np.ndarray, links: np.ndarray, h: float, d0: float, body_r
                  ) -> tuple[float, float, float, int, float]:
     """(fw, fag, amde, clusters, largest_cluster) for one step."""
     c, largest = clusters(links)
+    if kernels.HAVE_NUMBA:  # one pass for AWD and AMDE (the per-step cost of the metrics)
+        a, e = kernels.link_metrics(np.ascontiguousarray(pos[:, 0]), np.ascontiguousarray(pos[:, 1]),
+                                    np.ascontiguousarray(links, dtype=np.int64), h, d0)
+        return float(1.0 - 1.0 / np.sqrt(a + 1.0)), fag(pos, body_radius), float(e), c, largest
     return fw(pos, links, h), fag(pos, body_radius), amde(pos, links, d0), c, largest
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import kernels
 from ..config import ControllerParams, RobotParams
 from ..sensing import payload as pl
 from .base import Action, Observation
@@ -53,7 +54,10 @@ class DWKNNController:
             self.reset(n)
         valid = m.valid
         p = self.p
-        density = sph_density(m.range, valid, p.h)
+        if kernels.HAVE_NUMBA and m.sender.dtype == np.int64:
+            density = kernels.sph_density(np.ascontiguousarray(m.range), m.sender, p.h)
+        else:
+            density = sph_density(m.range, valid, p.h)
         # Every receiver reads the same broadcast bytes: decode each sender's once.
         rho_sent, v_sent = pl.decode(m.sent)
         src = np.maximum(m.sender, 0)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import kernels
+
 
 def dwknn_weights(ranges: np.ndarray, rho: np.ndarray) -> np.ndarray:
     """w_ij = rho_j d_ij, (N, M)."""
@@ -15,8 +17,18 @@ def select_k(weights: np.ndarray, ranges: np.ndarray, sender: np.ndarray, k: int
     """Column indices (N, K) of the K messages with the smallest weight; -1 where fewer.
 
     Ties go to the smaller range, then the smaller sender id. Padding (sender -1) is never
-    selected.
+    selected. (A compiled version with the same contract runs when numba is present.)
     """
+    if kernels.HAVE_NUMBA and sender.dtype == np.int64:
+        return kernels.select_k(np.ascontiguousarray(weights, dtype=float),
+                                np.ascontiguousarray(ranges, dtype=float),
+                                np.ascontiguousarray(sender), int(k))
+    return select_k_numpy(weights, ranges, sender, k)
+
+
+def select_k_numpy(weights: np.ndarray, ranges: np.ndarray, sender: np.ndarray, k: int
+                   ) -> np.ndarray:
+    """Reference implementation of :func:`select_k` (a lexsort)."""
     n, m = sender.shape
     out = np.full((n, k), -1, dtype=np.intp)
     if m == 0:

@@ -3,7 +3,8 @@
 Robots are discs of radius ``r_s`` (upright cylinders seen from above); walls and
 obstacles are axis-aligned boxes ``[cx, cy, half_x, half_y]``. Neighbour search uses a
 k-d tree (``scipy.spatial.cKDTree``), so every function here costs O(N log N) plus the
-number of close pairs, never O(N^2).
+number of close pairs, never O(N^2). These numpy versions are the readable reference; the
+per-step hot paths run their compiled twins in ``kernels.py`` (tested to agree).
 """
 
 from __future__ import annotations

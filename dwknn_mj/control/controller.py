@@ -54,8 +54,9 @@ class DWKNNController:
             self.reset(n)
         valid = m.valid
         p = self.p
-        if kernels.HAVE_NUMBA and m.sender.dtype == np.int64:
-            density = kernels.sph_density(np.ascontiguousarray(m.range), m.sender, p.h)
+        if kernels.HAVE_NUMBA:
+            density = kernels.sph_density(np.ascontiguousarray(m.range, dtype=float),
+                                          np.ascontiguousarray(m.sender, dtype=np.int64), p.h)
         else:
             density = sph_density(m.range, valid, p.h)
         # Every receiver reads the same broadcast bytes: decode each sender's once.

@@ -19,10 +19,10 @@ def select_k(weights: np.ndarray, ranges: np.ndarray, sender: np.ndarray, k: int
     Ties go to the smaller range, then the smaller sender id. Padding (sender -1) is never
     selected. (A compiled version with the same contract runs when numba is present.)
     """
-    if kernels.HAVE_NUMBA and sender.dtype == np.int64:
+    if kernels.HAVE_NUMBA:
         return kernels.select_k(np.ascontiguousarray(weights, dtype=float),
                                 np.ascontiguousarray(ranges, dtype=float),
-                                np.ascontiguousarray(sender), int(k))
+                                np.ascontiguousarray(sender, dtype=np.int64), int(k))
     return select_k_numpy(weights, ranges, sender, k)
 
 

@@ -264,8 +264,11 @@ def validate(cfg: RunConfig) -> RunConfig:
     _check(isinstance(c.k, int) and 1 <= c.k <= kmax, "k", c.k, f"an integer, 1 <= k <= n-1 = {kmax}")
     _check(c.selection in ("dwknn", "knn"), "selection", c.selection, "'dwknn' or 'knn'")
     _check(c.v_mode in ("literal", "range_rate"), "v_mode", c.v_mode, "'literal' or 'range_rate'")
-    for name in ("v_max", "omega_max", "d0", "L0", "h"):
+    for name in ("v_max", "omega_max", "d0", "L0"):
         _finite_pos(name, getattr(c, name))
+    # The kernel's normalisation 10 / (7 pi h^2) must stay a finite number.
+    _check(isinstance(c.h, (int, float)) and math.isfinite(c.h) and 1e-3 <= c.h <= 1e3, "h", c.h,
+           "a smoothing length in [0.001, 1000] m")
     for name in ("k_r", "k_d", "k_w", "k_s"):
         _finite_nonneg(name, getattr(c, name))
     _check(c.L0 <= cfg.robot.prox_range + 1e-12, "L0", c.L0,

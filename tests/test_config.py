@@ -28,6 +28,7 @@ def test_overrides_bare_dotted_and_toml(tmp_path):
     ({"n": 0}, "'n' = 0"),
     ({"n": 10, "k": 10}, "1 <= k <= n-1 = 9"),
     ({"h": -1.0}, "'h' = -1.0"),
+    ({"h": 1e-308}, "smoothing length in \\[0.001, 1000\\] m"),
     ({"loss": 1.5}, "probability in \\[0, 1\\]"),
     ({"dt": 0.0}, "'dt'"),
     ({"timestep": 0.03}, "divides the control step"),

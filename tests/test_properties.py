@@ -4,7 +4,7 @@ limits; any configuration either validates and runs, or is refused with a clear 
 import math
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -56,6 +56,8 @@ def test_wheel_commands_are_finite_and_within_limits(obs):
 
 
 @settings(max_examples=60, deadline=None)
+# Found by hypothesis: h so small that h^2 underflows made the kernel divide by zero.
+@example(n=1, k=1, loss=0.0, h=1.1125369292536007e-308, d0=1.0, steps=0, width=1.0, noise=0.0)
 @given(n=st.integers(-2, 25), k=st.integers(-1, 30), loss=st.floats(-0.5, 1.5),
        h=st.floats(-1.0, 3.0), d0=st.floats(-0.5, 1.0), steps=st.integers(-1, 3),
        width=st.floats(-1.0, 12.0), noise=st.floats(-0.1, 0.1))

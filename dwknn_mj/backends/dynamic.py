@@ -112,7 +112,7 @@ class DynamicBackend:
     def _state(self) -> State:
         m, d = self.model, self.data
         mujoco.mj_kinematics(m, d)  # site frames at the post-step state, for the rays
-        self._check_health()
+        tilt = self._check_health()
         pose = self.poses()
         v = d.qvel
         speed = v[self.dadr] * np.cos(pose[:, 2]) + v[self.dadr + 1] * np.sin(pose[:, 2])
@@ -123,7 +123,7 @@ class DynamicBackend:
         rim = v[self.wheel_dof] * self.robot.wheel_radius
         body_contacts, depth = self._body_contacts()
         info = {"contacts": body_contacts, "wheel_rim_speed": rim, "penetration": depth,
-                "tilt_deg": float(np.degrees(np.arccos(np.clip(self.tilt_cos().min(), -1, 1)))),
+                "tilt_deg": float(np.degrees(np.arccos(np.clip(tilt.min(), -1, 1)))),
                 "t_proximity": t_prox}
         return State(self.time, pose, speed, prox, info)
 
@@ -162,7 +162,8 @@ class DynamicBackend:
                 out[i, k] = dist
         return out
 
-    def _check_health(self) -> None:
+    def _check_health(self) -> np.ndarray:
+        """Raise PhysicsError on a broken state; return each robot's tilt cosine."""
         d = self.data
         if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
             raise PhysicsError(f"non-finite state at t = {self.time:.2f} s")
@@ -183,3 +184,4 @@ class DynamicBackend:
         out = (np.abs(q[self.qadr]) > bx) | (np.abs(q[self.qadr + 1]) > by)
         if np.any(out):
             raise PhysicsError(f"robot {int(np.argmax(out))} left the arena at t = {self.time:.2f} s")
+        return tilt

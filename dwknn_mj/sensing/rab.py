@@ -167,4 +167,5 @@ class RabEmulator:
         else:
             sender, rng_out, bearing = self._messages_numpy(pose, i, j, lost, length, incl,
                                                             azim)
-        return Messages(sender, rng_out, bearing, self.payloads.copy())
+        # broadcast() replaces the array rather than writing into it, so sharing it is safe.
+        return Messages(sender, rng_out, bearing, self.payloads)

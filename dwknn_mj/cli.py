@@ -120,15 +120,43 @@ def _summary(run, out: Path, wall: float) -> str:
     return "\n".join(lines)
 
 
-class _Terminated(Exception):
-    pass
+class _Terminated(BaseException):
+    """Raised at a step boundary after SIGTERM (a BaseException, like KeyboardInterrupt)."""
 
 
-def _on_sigterm(signum, frame):  # noqa: ARG001
-    raise _Terminated()
+class _StopOnSigterm:
+    """Turn SIGTERM into a request to stop, honoured between control steps.
+
+    Raising from the signal handler itself would interrupt whatever runs at that moment;
+    numba's type inference swallows exceptions raised inside it, so a SIGTERM during
+    the first compile was lost and the run went on. Setting a flag is always safe.
+    """
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._old = None
+
+    def __enter__(self) -> _StopOnSigterm:
+        self._old = signal.signal(signal.SIGTERM, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        signal.signal(signal.SIGTERM, self._old)
+
+    def _handle(self, signum, frame) -> None:  # noqa: ARG002
+        self.requested = True
+
+    def check(self) -> None:
+        if self.requested:
+            raise _Terminated()
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    with _StopOnSigterm() as stop:  # held until the results are on disk
+        return _run(args, stop)
+
+
+def _run(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
     from .backends import PhysicsError
     from .results import check_output_dir, write_failure, write_run
     from .simulation import simulate
@@ -144,10 +172,16 @@ def cmd_run(args: argparse.Namespace) -> int:
         video = LiveVideo(cfg, args.video, fps=args.fps, every=args.every,
                           width=args.width, height=args.height)
     progress = Progress(f"{cfg.backend} N={cfg.n}", enabled=None if not args.quiet else False)
-    old = signal.signal(signal.SIGTERM, _on_sigterm)
+
+    def tick(done: int, total: int) -> None:
+        stop.check()
+        progress(done, total)
+
     t0 = time.perf_counter()
     try:
-        run = simulate(cfg, progress=progress, on_step=video.on_step if video else None)
+        stop.check()
+        run = simulate(cfg, progress=tick, on_step=video.on_step if video else None)
+        stop.check()
     except PhysicsError as exc:
         if video:
             video.abort()
@@ -159,8 +193,6 @@ def cmd_run(args: argparse.Namespace) -> int:
         if video:
             video.abort()
         return 130
-    finally:
-        signal.signal(signal.SIGTERM, old)
     wall = time.perf_counter() - t0
     write_run(run, out, extra={"wall_time_s": wall})
     if video:

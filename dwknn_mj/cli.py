@@ -141,7 +141,8 @@ class _StopOnSigterm:
         return self
 
     def __exit__(self, *exc) -> None:
-        signal.signal(signal.SIGTERM, self._old)
+        # signal.signal returns None for a handler not set from Python; None cannot be restored.
+        signal.signal(signal.SIGTERM, signal.SIG_DFL if self._old is None else self._old)
 
     def _handle(self, signum, frame) -> None:  # noqa: ARG002
         self.requested = True

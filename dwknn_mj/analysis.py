@@ -44,7 +44,8 @@ def load_sweep(sweep_dir: str | Path) -> list[dict]:
             rows = list(csv.reader(f))
         cols = {name: np.array([float(r[k]) for r in rows[1:]]) for k, name in enumerate(rows[0])}
         params = {"backend": c["backend"], "n": c["n"], "k": c["controller"]["k"],
-                  "seed": c["seed"], "selection": c["controller"]["selection"],
+                  "seed": c["seed"], "selection": c["controller"].get("name",
+                                                                  c["controller"].get("selection")),
                   "steps": c["steps"]}
         out.append({"id": rid, "dir": rdir, "params": params, "metrics": cols,
                     "health": meta.get("health", {}), "wall_s": meta.get("wall_time_s")})

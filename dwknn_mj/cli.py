@@ -64,6 +64,8 @@ def _config_args(p: argparse.ArgumentParser, backend_default: str | None = None)
     p.add_argument("--steps", type=int, help="control steps (0.1 s each)")
     p.add_argument("--seed", type=int, help="random seed")
     p.add_argument("--backend", choices=BACKENDS, default=backend_default)
+    p.add_argument("--controller", metavar="NAME",
+                   help="dwknn (default), knn, gauci, path/to/file.py:Class or package.module:Class")
 
 
 def config_from_args(args: argparse.Namespace) -> RunConfig:
@@ -71,6 +73,8 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     cfg = RunConfig()
     if getattr(args, "config", None):
         apply_overrides(cfg, load_toml(args.config))
+    if getattr(args, "controller", None) is not None:  # before --set: it picks the parameters
+        apply_overrides(cfg, {"controller.name": args.controller})
     apply_overrides(cfg, parse_set(getattr(args, "set", []) or []))
     flags = {k: getattr(args, k, None) for k in ("n", "k", "steps", "seed", "backend")}
     apply_overrides(cfg, {k: v for k, v in flags.items() if v is not None})
@@ -78,7 +82,12 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
 
 
 def default_out(cfg: RunConfig) -> Path:
-    return Path("runs") / f"{cfg.backend}-n{cfg.n}-k{cfg.controller.k}-seed{cfg.seed}"
+    from .sweep import run_name
+
+    name = run_name(cfg)
+    if cfg.controller.name != "dwknn":
+        name = f"{cfg.controller.name.replace('/', '_').replace(':', '_')}-{name}"
+    return Path("runs") / name
 
 
 # -- commands ------------------------------------------------------------------------------
@@ -99,19 +108,23 @@ def _summary(run, out: Path, wall: float) -> str:
     cfg = run.config
     m = run.metrics
     sim_time = cfg.steps * cfg.dt
+    k = getattr(cfg.controller.params, "k", None)
     lines = [
-        f"dwknn run: {cfg.backend} backend, N = {cfg.n}, K = {cfg.controller.k}, "
-        f"{cfg.controller.selection}, {cfg.steps} steps, seed {cfg.seed}",
+        f"dwknn run: {cfg.backend} backend, controller {cfg.controller.name}, N = {cfg.n}"
+        f"{'' if k is None else f', K = {k}'}, {cfg.steps} steps, seed {cfg.seed}",
         f"  wall time {wall:.1f} s, real-time factor {sim_time / max(wall, 1e-9):.1f}, "
         f"{cfg.n * cfg.steps / max(wall, 1e-9):,.0f} robot-steps/s",
-        "  metric        start       end",
+        "  metric                start       end",
     ]
-    first = 1 if len(m["step"]) > 1 else 0
-    for key, label in (("fw", "F_w"), ("fag", "F_ag"), ("amde", "AMDE [m]")):
-        start = m[key][first] if key != "fag" else m[key][0]
-        lines.append(f"  {label:<10} {start:8.3f}  {m[key][-1]:8.3f}")
-    lines.append(f"  clusters   {int(m['clusters'][0]):8d}  {int(m['clusters'][-1]):8d}"
-                 f"   (largest holds {100 * m['largest_cluster'][-1]:.0f} % of the robots)")
+    for key, col in m.items():
+        if key == "step":
+            continue
+        defined = np.nonzero(np.isfinite(col))[0]
+        start = col[defined[0]] if len(defined) else float("nan")
+        if np.issubdtype(col.dtype, np.integer):
+            lines.append(f"  {key:<18} {int(start):8d}  {int(col[-1]):8d}")
+        else:
+            lines.append(f"  {key:<18} {start:8.3f}  {col[-1]:8.3f}")
     if run.health.get("slip_samples"):
         lines.append(f"  dynamic: mean wheel slip {100 * run.health['slip_mean']:.2f} %, deepest "
                      f"body penetration {1000 * run.health['max_penetration']:.1f} mm, "
@@ -159,6 +172,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
     from .backends import PhysicsError
+    from .control import ControllerError
     from .results import check_output_dir, write_failure, write_run
     from .simulation import simulate
 
@@ -183,11 +197,12 @@ def _run(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
         stop.check()
         run = simulate(cfg, progress=tick, on_step=video.on_step if video else None)
         stop.check()
-    except PhysicsError as exc:
+    except (PhysicsError, ControllerError) as exc:
         if video:
             video.abort()
-        write_failure(cfg, out, "failed", str(exc))
-        print(f"dwknn run: physics failure: {exc}; recorded in {out}/status.json", file=sys.stderr)
+        what = "physics failure" if isinstance(exc, PhysicsError) else "controller failure"
+        write_failure(cfg, out, "failed", f"{what}: {exc}")
+        print(f"dwknn run: {what}: {exc}; recorded in {out}/status.json", file=sys.stderr)
         return EXIT_PHYSICS
     except (KeyboardInterrupt, _Terminated):
         print("\ndwknn run: interrupted; no results written", file=sys.stderr)

@@ -43,22 +43,30 @@ class RobotParams:
         return [math.radians(self.prox_first_deg + k * self.prox_step_deg) for k in range(self.n_prox)]
 
 
-@dataclass
-class ControllerParams:
-    """DW-KNN controller gains and ranges (Table I, SPEC sections 4 and 5)."""
+def _default_controller_params() -> Any:
+    from .control.registry import load_controller
 
-    k: int = 3
-    selection: str = "dwknn"  # "dwknn" (w = rho_j d_ij) or "knn" (w = d_ij), the paper's baseline
-    v_mode: str = "literal"  # "literal": v_i - v_j; "range_rate": d(d_ij)/dt
-    v_max: float = 0.10  # m/s
-    omega_max: float = 180.0  # deg/s
-    d0: float = 0.30  # m, rest length of a virtual link
-    L0: float = 0.10  # m, proximity range used by the repulsion law
-    k_r: float = 1.75
-    k_d: float = 1.25
-    k_w: float = 1.5
-    k_s: float = 1.9
-    h: float = 0.75  # m, SPH smoothing length
+    return load_controller("dwknn").Params()
+
+
+@dataclass
+class ControllerConfig:
+    """Which controller runs (``name``: a shipped name, ``path/file.py:Class``,
+    ``package.module:Class`` or an installed plug-in) and its parameters (an instance of
+    that controller's ``Params`` dataclass). Read as one table: ``[controller] name = ...``
+    plus the parameters; ``cfg.controller.k`` reads a parameter directly."""
+
+    name: str = "dwknn"
+    params: Any = field(default_factory=_default_controller_params)
+
+    def __getattr__(self, attr: str) -> Any:
+        params = self.__dict__.get("params")
+        if attr.startswith("__") or params is None:
+            raise AttributeError(attr)
+        return getattr(params, attr)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, **dataclasses.asdict(self.params)}
 
 
 @dataclass
@@ -69,6 +77,7 @@ class RabParams:
     noise_std: float = 0.01  # m
     loss: float = 0.03  # probability a message is dropped
     occlusion: bool = True
+    payload_bytes: int = 10  # bytes a message can carry (the foot-bot RAB's 10)
 
 
 @dataclass
@@ -104,15 +113,20 @@ class RunConfig:
     seed: int = 0
     backend: str = "kinematic"
     dt: float = 0.1  # s, control step (ARGoS tick)
-    controller: ControllerParams = field(default_factory=ControllerParams)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
     rab: RabParams = field(default_factory=RabParams)
     arena: ArenaParams = field(default_factory=ArenaParams)
     dynamic: DynamicParams = field(default_factory=DynamicParams)
     robot: RobotParams = field(default_factory=RobotParams)
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain nested dict, JSON-ready."""
-        return dataclasses.asdict(self)
+        """Plain nested dict, JSON-ready; the controller as ``{"name": ..., **params}``."""
+        out = {}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            out[f.name] = value.to_dict() if f.name == "controller" else dataclasses.asdict(value) \
+                if dataclasses.is_dataclass(value) else value
+        return out
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> RunConfig:
@@ -129,14 +143,22 @@ class RunConfig:
 
 BACKENDS = ("kinematic", "dynamic")
 _SECTIONS = ("controller", "rab", "arena", "dynamic")  # robot constants are not overridable
+# Names that choose the controller (``selection`` is the name it had before controllers
+# were plug-ins, when DW-KNN and KNN were one controller).
+_CONTROLLER_NAME_KEYS = ("controller", "controller.name", "run.controller", "selection",
+                         "controller.selection")
 
 
 def _field_index(cfg: RunConfig) -> dict[str, tuple[object, str]]:
     """Map every settable name (bare and dotted) to (owner object, attribute)."""
     index: dict[str, tuple[object, str]] = {}
+    for key in _CONTROLLER_NAME_KEYS:
+        index[key] = (cfg.controller, "name")
     for f in dataclasses.fields(cfg):
         if f.name in _SECTIONS:
             sub = getattr(cfg, f.name)
+            if f.name == "controller":
+                sub = sub.params
             for g in dataclasses.fields(sub):
                 index[f"{f.name}.{g.name}"] = (sub, g.name)
                 index.setdefault(g.name, (sub, g.name))
@@ -145,7 +167,8 @@ def _field_index(cfg: RunConfig) -> dict[str, tuple[object, str]]:
             index[f"run.{f.name}"] = (cfg, f.name)
     # "range" alone is ambiguous with Python's builtin in user minds; also accept "Dr".
     index["Dr"] = (cfg.rab, "range")
-    index["K"] = (cfg.controller, "k")
+    if "k" in index and index["k"][0] is cfg.controller.params:
+        index["K"] = (cfg.controller.params, "k")
     index["N"] = (cfg, "n")
     return index
 
@@ -195,8 +218,27 @@ def _coerce(name: str, current: Any, value: Any) -> Any:
         ) from exc
 
 
+def set_controller(cfg: RunConfig, name: str) -> None:
+    """Choose the controller by name; its parameters reset to its defaults unless the new
+    controller takes the same parameters (``dwknn`` and ``knn`` do)."""
+    from .control.registry import load_controller
+
+    if not isinstance(name, str) or not name.strip():
+        raise ConfigError(f"parameter 'controller' = {name!r} is not allowed; allowed: a "
+                          "controller name, path/to/file.py:Class or package.module:Class")
+    cls = load_controller(name.strip())
+    if not isinstance(cfg.controller.params, cls.Params):
+        cfg.controller.params = cls.Params()
+    cfg.controller.name = name.strip()
+
+
 def apply_overrides(cfg: RunConfig, overrides: dict[str, Any]) -> RunConfig:
-    """Set ``name -> value`` pairs on ``cfg`` in place; unknown names suggest the closest."""
+    """Set ``name -> value`` pairs on ``cfg`` in place; unknown names suggest the closest.
+    The controller's name is applied first, so that its parameters are known."""
+    overrides = dict(overrides)
+    for key in _CONTROLLER_NAME_KEYS:
+        if key in overrides:
+            set_controller(cfg, overrides.pop(key))
     index = _field_index(cfg)
     for name, value in overrides.items():
         if name not in index:
@@ -206,6 +248,10 @@ def apply_overrides(cfg: RunConfig, overrides: dict[str, Any]) -> RunConfig:
                 )
             close = difflib.get_close_matches(name, list(index), n=1, cutoff=0.5)
             hint = f"; did you mean '{close[0]}'?" if close else ""
+            if name.startswith("controller.") and not close:
+                own = [g.name for g in dataclasses.fields(cfg.controller.params)]
+                hint = (f"; controller '{cfg.controller.name}' takes "
+                        f"{', '.join(own) if own else 'no parameters'}")
             raise ConfigError(f"unknown parameter '{name}'{hint}")
         owner, attr = index[name]
         setattr(owner, attr, _coerce(name, getattr(owner, attr), value))
@@ -235,9 +281,14 @@ def load_toml(path: str | Path) -> dict[str, Any]:
     return flatten(data)
 
 
-def _check(ok: bool, name: str, value: Any, allowed: str) -> None:
+def require(ok: bool, name: str, value: Any, allowed: str) -> None:
+    """Raise :class:`ConfigError` naming the parameter, its value and what is allowed,
+    unless ``ok``. Controllers use it in their ``check_params``."""
     if not ok:
         raise ConfigError(f"parameter '{name}' = {value!r} is not allowed; allowed: {allowed}")
+
+
+_check = require
 
 
 def _finite_pos(name: str, value: float) -> None:
@@ -259,23 +310,9 @@ def validate(cfg: RunConfig) -> RunConfig:
     _check(cfg.backend in BACKENDS, "backend", cfg.backend, " or ".join(BACKENDS))
     _finite_pos("dt", cfg.dt)
 
-    c = cfg.controller
-    kmax = max(cfg.n - 1, 1)
-    _check(isinstance(c.k, int) and 1 <= c.k <= kmax, "k", c.k, f"an integer, 1 <= k <= n-1 = {kmax}")
-    _check(c.selection in ("dwknn", "knn"), "selection", c.selection, "'dwknn' or 'knn'")
-    _check(c.v_mode in ("literal", "range_rate"), "v_mode", c.v_mode, "'literal' or 'range_rate'")
-    for name in ("v_max", "omega_max", "d0", "L0"):
-        _finite_pos(name, getattr(c, name))
-    # The kernel's normalisation 10 / (7 pi h^2) must stay a finite number.
-    _check(isinstance(c.h, (int, float)) and math.isfinite(c.h) and 1e-3 <= c.h <= 1e3, "h", c.h,
-           "a smoothing length in [0.001, 1000] m")
-    for name in ("k_r", "k_d", "k_w", "k_s"):
-        _finite_nonneg(name, getattr(c, name))
-    _check(c.L0 <= cfg.robot.prox_range + 1e-12, "L0", c.L0,
-           f"0 < L0 <= the proximity range {cfg.robot.prox_range} m")
-    wheel_limit = c.v_max + cfg.robot.wheel_base / 2 * math.radians(c.omega_max)
-    _check(wheel_limit <= 1.0, "v_max/omega_max", (c.v_max, c.omega_max),
-           "a combination whose fastest wheel rim speed is <= 1 m/s")
+    from .control.registry import load_controller
+
+    load_controller(cfg.controller.name).check_params(cfg.controller.params, cfg.n)
 
     r = cfg.rab
     _finite_pos("range", r.range)

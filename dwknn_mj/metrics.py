@@ -105,11 +105,21 @@ def step_metrics(pos: np.ndarray, links: np.ndarray, h: float, d0: float, body_r
     return fw(pos, links, h), fag(pos, body_radius), amde(pos, links, d0), c, largest
 
 
-def timeseries(pose: np.ndarray, links: np.ndarray, h: float, d0: float, body_radius: float
-               ) -> dict[str, np.ndarray]:
-    """Metrics for every step of a run: ``pose`` (S+1, N, 3), ``links`` (S+1, N, K)."""
+def link_timeseries(pose: np.ndarray, links: np.ndarray, h: float, d0: float,
+                    body_radius: float) -> dict[str, np.ndarray]:
+    """DW-KNN's metrics for every step: ``pose`` (S+1, N, 3), ``links`` (S+1, N, K)."""
     rows = [step_metrics(pose[t, :, :2], links[t], h, d0, body_radius)
             for t in range(len(pose))]
     arr = np.array(rows, dtype=float).reshape(-1, 5)
     return {"step": np.arange(len(pose)), "fw": arr[:, 0], "fag": arr[:, 1], "amde": arr[:, 2],
             "clusters": arr[:, 3].astype(int), "largest_cluster": arr[:, 4]}
+
+
+def timeseries(pose: np.ndarray, telemetry: dict[str, np.ndarray], cfg) -> dict[str, np.ndarray]:
+    """Every metric column for a run: ``pose`` (S+1, N, 3) and the recorded telemetry."""
+    r = cfg.robot.body_radius
+    if "links" in telemetry:
+        return link_timeseries(pose, telemetry["links"], getattr(cfg.controller, "h", 0.75),
+                               getattr(cfg.controller, "d0", 0.30), r)
+    return {"step": np.arange(len(pose)),
+            "fag": np.array([fag(pose[t, :, :2], r) for t in range(len(pose))])}

@@ -23,8 +23,6 @@ from typing import Any
 
 import numpy as np
 
-from .metrics import COLUMNS
-
 STATUS_FILE = "status.json"
 
 
@@ -54,13 +52,16 @@ def check_output_dir(path: str | Path, overwrite: bool) -> Path:
 
 
 def metrics_csv(series: dict[str, np.ndarray]) -> str:
-    """The metrics table as CSV text, full float precision (repr), 'nan' where undefined."""
+    """The metrics table as CSV text, columns in the order given: integer columns as
+    integers, the others at full float precision (repr), 'nan' where undefined."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(COLUMNS)
-    for row in zip(*(series[c] for c in COLUMNS), strict=True):
-        w.writerow([int(row[0]), *(repr(float(x)) for x in row[1:4]), int(row[4]),
-                    repr(float(row[5]))])
+    names = list(series)
+    w.writerow(names)
+    fmt = [int if np.issubdtype(np.asarray(series[c]).dtype, np.integer)
+           else (lambda x: repr(float(x))) for c in names]
+    for row in zip(*(series[c] for c in names), strict=True):
+        w.writerow([f(x) for f, x in zip(fmt, row, strict=True)])
     return buf.getvalue()
 
 
@@ -75,6 +76,16 @@ def npz_bytes(**arrays: np.ndarray) -> bytes:
             with zf.open(info, "w") as f:
                 np.lib.format.write_array(f, np.asarray(arr), allow_pickle=False)
     return buf.getvalue()
+
+
+def trajectory_arrays(run) -> dict[str, np.ndarray]:
+    """What trajectory.npz holds: ``pose``, then the controller's telemetry in the order it
+    recorded it, then the loop's own arrays (``ground_speed``)."""
+    from .simulation import LOOP_ARRAYS
+
+    own = {k: v for k, v in run.telemetry.items() if k not in LOOP_ARRAYS}
+    loop = {k: run.telemetry[k] for k in LOOP_ARRAYS if k in run.telemetry}
+    return {"pose": run.pose, **own, **loop}
 
 
 def _write_bytes(folder: Path, name: str, data: bytes) -> None:
@@ -112,8 +123,7 @@ def write_run(run, out: str | Path, extra: dict[str, Any] | None = None) -> Path
                 "health": run.health, **(extra or {})}
         _write_bytes(tmp, "config.json", json.dumps(meta, indent=2, sort_keys=True).encode())
         _write_bytes(tmp, "metrics.csv", metrics_csv(run.metrics).encode())
-        _write_bytes(tmp, "trajectory.npz", npz_bytes(pose=run.pose, links=run.links,
-                                                      density=run.density, speed=run.speed))
+        _write_bytes(tmp, "trajectory.npz", npz_bytes(**trajectory_arrays(run)))
         _write_bytes(tmp, STATUS_FILE, json.dumps({"status": "complete"}).encode())
         commit_folder(tmp, final)
     except BaseException:

@@ -69,7 +69,15 @@ def _canonical(name: str) -> str:
     from .config import _field_index
 
     owner, attr = _field_index(cfg)[name]
+    if owner is cfg.controller:
+        return "controller"
     return {"range": "Dr"}.get(attr, attr)
+
+
+def run_name(cfg: RunConfig) -> str:
+    """``backend-n<N>-k<K>-seed<S>`` (``-k<K>`` only for controllers that have a K)."""
+    k = getattr(cfg.controller.params, "k", None)
+    return f"{cfg.backend}-n{cfg.n}{'' if k is None else f'-k{k}'}-seed{cfg.seed}"
 
 
 def expand(base: dict[str, Any], grid: dict[str, list]) -> list[dict[str, Any]]:
@@ -80,10 +88,9 @@ def expand(base: dict[str, Any], grid: dict[str, list]) -> list[dict[str, Any]]:
     for values in itertools.product(*(grid[a] for a in axes)):
         overrides = {**base, **dict(zip(axes, values, strict=True))}
         cfg = validate(apply_overrides(RunConfig(), overrides))
-        named = {"backend": cfg.backend, "n": cfg.n, "k": cfg.controller.k, "seed": cfg.seed}
         extra = [f"{_canonical(a)}={v}" for a, v in zip(axes, values, strict=True)
                  if _canonical(a) not in ID_KEYS and a not in ("K", "N")]
-        rid = f"{named['backend']}-n{named['n']}-k{named['k']}-seed{named['seed']}"
+        rid = run_name(cfg)
         if extra:
             rid += "-" + "-".join(str(e).replace("/", "_").replace(" ", "") for e in extra)
         runs.append({"id": rid, "overrides": overrides, "config": cfg.to_dict()})
@@ -96,6 +103,7 @@ def expand(base: dict[str, Any], grid: dict[str, list]) -> list[dict[str, Any]]:
 def run_one(run_dir: str, overrides: dict[str, Any]) -> tuple[str, str, float]:
     """Worker: one run into ``run_dir`` (atomic). Returns (dir, status, wall seconds)."""
     from .backends import PhysicsError
+    from .control import ControllerError
     from .results import write_failure, write_run
     from .simulation import simulate
 
@@ -103,7 +111,7 @@ def run_one(run_dir: str, overrides: dict[str, Any]) -> tuple[str, str, float]:
     t0 = time.perf_counter()
     try:
         run = simulate(cfg)
-    except PhysicsError as exc:
+    except (PhysicsError, ControllerError) as exc:
         write_failure(cfg, run_dir, "failed", str(exc))
         return run_dir, "failed", time.perf_counter() - t0
     wall = time.perf_counter() - t0

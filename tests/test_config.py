@@ -20,7 +20,7 @@ def test_overrides_bare_dotted_and_toml(tmp_path):
     f.write_text('n = 20\n[controller]\nd0 = 0.25\nselection = "knn"\n[rab]\nloss = 0.0\n')
     c = make_config(f, parse_set(["k=2", "controller.k_s=2.0", "occlusion=false"]))
     assert (c.n, c.controller.k, c.controller.d0, c.controller.k_s) == (20, 2, 0.25, 2.0)
-    assert c.controller.selection == "knn" and c.rab.loss == 0.0 and c.rab.occlusion is False
+    assert c.controller.name == "knn" and c.rab.loss == 0.0 and c.rab.occlusion is False
     assert RunConfig.from_dict(c.to_dict()) == c
 
 

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from dwknn_mj.config import ControllerParams, RobotParams
-from dwknn_mj.control import DWKNNController, Observation
+from dwknn_mj.config import RobotParams
+from dwknn_mj.control import DWKNNController, DWKNNParams, Observation
 from dwknn_mj.control.links import link_vector, repulsion_vector
 from dwknn_mj.control.motion import wheel_speeds
 from dwknn_mj.control.selection import dwknn_weights, select_k
@@ -119,7 +119,7 @@ def _messages(sender, ranges, bearings, rho, speed):
 
 
 def test_controller_step_zero_senses_only_then_acts():
-    c = DWKNNController(ControllerParams(k=1), RobotParams(), 0.1)
+    c = DWKNNController(DWKNNParams(k=1), RobotParams(), 0.1)
     c.reset(2)
     msgs = _messages([[1], [0]], [[0.6], [0.6]], [[0.0], [math.pi]], [[0, 0]], [[0, 0]])
     prox = np.full((2, 24), np.inf)
@@ -133,7 +133,7 @@ def test_controller_step_zero_senses_only_then_acts():
 
 
 def test_range_rate_mode_uses_measured_rate():
-    p = ControllerParams(k=1, v_mode="range_rate")
+    p = DWKNNParams(k=1, v_mode="range_rate")
     c = DWKNNController(p, RobotParams(), 0.1)
     c.reset(2)
     rates = []

@@ -8,12 +8,12 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from dwknn_mj.config import ConfigError, ControllerParams, RobotParams, make_config
-from dwknn_mj.control import DWKNNController, Observation
+from dwknn_mj.config import ConfigError, RobotParams, make_config
+from dwknn_mj.control import DWKNNController, DWKNNParams, KNNController, Observation
 from dwknn_mj.sensing.rab import Messages
 from dwknn_mj.simulation import simulate
 
-P = ControllerParams()
+P = DWKNNParams()
 R = RobotParams()
 WHEEL_LIMIT = P.v_max + R.wheel_base / 2 * math.radians(P.omega_max) + 1e-12
 
@@ -41,7 +41,8 @@ def observations(draw):
 @given(observations())
 def test_wheel_commands_are_finite_and_within_limits(obs):
     msgs, prox, step, mode, sel, k = obs
-    c = DWKNNController(ControllerParams(k=k, v_mode=mode, selection=sel), R, 0.1)
+    cls = KNNController if sel == "knn" else DWKNNController
+    c = cls(DWKNNParams(k=k, v_mode=mode), R, 0.1)
     n = len(msgs.sender)
     c.reset(n)
     for t in (step, step + 1):  # the second call exercises range_rate's memory

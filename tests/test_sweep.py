@@ -42,7 +42,7 @@ def test_grid_expansion_ids_and_bad_grids(tmp_path, grid):
     base, axes = load_grid(grid)
     runs = expand(base, axes)
     assert len(runs) == 12
-    assert "kinematic-n12-k2-seed0-selection=knn" in {r["id"] for r in runs}
+    assert "kinematic-n12-k2-seed0-controller=knn" in {r["id"] for r in runs}
     bad = tmp_path / "bad.toml"
     bad.write_text("[grid]\nk = [2, 30]\n[base]\nn = 10\n")
     with pytest.raises(ConfigError, match="1 <= k <= n-1 = 9"):
@@ -106,7 +106,7 @@ def test_plots_and_reports_match_the_run_files(tmp_path, grid):
     row = next(r for r in rows if r["k"] == "3" and r["metric"] == "amde")
 
     def last_amde(sel, seed):
-        f = out / "runs" / f"kinematic-n12-k3-seed{seed}-selection={sel}" / "metrics.csv"
+        f = out / "runs" / f"kinematic-n12-k3-seed{seed}-controller={sel}" / "metrics.csv"
         return float(list(csv.reader(open(f)))[-1][3])
 
     diff = np.array([last_amde("knn", s) - last_amde("dwknn", s) for s in range(3)])

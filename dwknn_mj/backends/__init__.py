@@ -10,16 +10,18 @@ from ..config import RunConfig
 from .base import Backend, PhysicsError, State
 
 
-def make_backend(cfg: RunConfig) -> Backend:
-    """The backend named by ``cfg.backend``."""
+def make_backend(cfg: RunConfig, sensors: frozenset[str] = frozenset({"proximity"})
+                 ) -> Backend:
+    """The backend named by ``cfg.backend``, computing the ``sensors`` asked for (those it
+    has; the caller checks the rest against ``backend.sensors``)."""
     if cfg.backend == "kinematic":
         from .kinematic import KinematicBackend
 
-        return KinematicBackend(cfg)
+        return KinematicBackend(cfg, sensors)
     if cfg.backend == "dynamic":
         from .dynamic import DynamicBackend
 
-        return DynamicBackend(cfg)
+        return DynamicBackend(cfg, sensors)
     raise ValueError(f"unknown backend {cfg.backend!r}")
 
 

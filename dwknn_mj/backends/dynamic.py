@@ -37,8 +37,11 @@ ESCAPE_MARGIN = 0.05  # m beyond the wall's outer face counts as out of the aren
 class DynamicBackend:
     """MuJoCo foot-bots on a floor, inside walls."""
 
-    def __init__(self, cfg: RunConfig):
+    sensors = frozenset({"proximity", "wheel_speeds"})
+
+    def __init__(self, cfg: RunConfig, sensors: frozenset[str] = frozenset({"proximity"})):
         self.cfg = cfg
+        self.wanted = frozenset(sensors) & self.sensors
         self.n = cfg.n
         self.robot = cfg.robot
         self.boxes = arena_boxes(cfg.arena.width, cfg.arena.height, cfg.arena.obstacles)
@@ -117,8 +120,12 @@ class DynamicBackend:
         v = d.qvel
         speed = v[self.dadr] * np.cos(pose[:, 2]) + v[self.dadr + 1] * np.sin(pose[:, 2])
         t0 = time.perf_counter()
-        prox = self._rangefinders() if self.cfg.dynamic.proximity == "rangefinder" \
-            else self._raycast(pose)
+        if "proximity" not in self.wanted:
+            prox = None
+        elif self.cfg.dynamic.proximity == "rangefinder":
+            prox = self._rangefinders()
+        else:
+            prox = self._raycast(pose)
         t_prox = time.perf_counter() - t0
         rim = v[self.wheel_dof] * self.robot.wheel_radius
         body_contacts, depth = self._body_contacts()

@@ -94,8 +94,11 @@ def resolve_overlaps(pos: np.ndarray, radius: float, boxes: np.ndarray) -> tuple
 class KinematicBackend:
     """Ideal differential drive with disc collisions and analytic rays."""
 
-    def __init__(self, cfg: RunConfig):
+    sensors = frozenset({"proximity", "wheel_speeds"})
+
+    def __init__(self, cfg: RunConfig, sensors: frozenset[str] = frozenset({"proximity"})):
         self.cfg = cfg
+        self.wanted = frozenset(sensors) & self.sensors
         self.n = cfg.n
         self.robot = cfg.robot
         self.boxes = arena_boxes(cfg.arena.width, cfg.arena.height, cfg.arena.obstacles)
@@ -105,7 +108,9 @@ class KinematicBackend:
 
     def _state(self, speed: np.ndarray, info: dict) -> State:
         t0 = time.perf_counter()
-        if kernels.HAVE_NUMBA:
+        if "proximity" not in self.wanted:
+            prox = None
+        elif kernels.HAVE_NUMBA:
             prox = kernels.proximity_rays(np.ascontiguousarray(self.pose[:, 0]),
                                           np.ascontiguousarray(self.pose[:, 1]),
                                           np.ascontiguousarray(self.pose[:, 2]), self.angles,

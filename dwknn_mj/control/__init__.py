@@ -1,14 +1,23 @@
 """Controllers: pure, vectorised over robots, backend-agnostic.
 
-A controller sees only :class:`~dwknn_mj.control.base.Observation` (RAB messages,
-proximity readings) and returns :class:`~dwknn_mj.control.base.Action` (wheel rim speeds,
-selected links, what to broadcast). New controllers are new modules here; register them in
-``CONTROLLERS`` below.
+A controller sees only :class:`~dwknn_mj.control.base.Observation` (the sensors it
+declared) and returns :class:`~dwknn_mj.control.base.Action` (wheel rim speeds, what to
+broadcast, telemetry to record). A new controller is a new module, here or anywhere:
+``--controller path/to/file.py:Class`` runs it; ``registry.SHIPPED`` names the shipped ones.
 """
 
-from .base import Action, Controller, Observation
-from .controller import DWKNNController
+from .base import (
+    SENSORS,
+    Action,
+    Controller,
+    ControllerError,
+    NoParams,
+    Observation,
+    Requirements,
+)
+from .dwknn import DWKNNController, DWKNNParams, KNNController
+from .registry import available, load_controller
 
-CONTROLLERS: dict[str, type] = {"dwknn": DWKNNController, "knn": DWKNNController}
-
-__all__ = ["Action", "Controller", "Observation", "DWKNNController", "CONTROLLERS"]
+__all__ = ["SENSORS", "Action", "Controller", "ControllerError", "NoParams", "Observation",
+           "Requirements", "DWKNNController", "DWKNNParams", "KNNController", "available",
+           "load_controller"]

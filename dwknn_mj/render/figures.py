@@ -59,7 +59,8 @@ def figure2(run_dirs: list[str | Path], out: str | Path,
             tt = min(t, last)
             label = (f"N={cfg.n} K={cfg.controller.k} {cfg.backend}, " if col == 0 else "") + \
                 f"t = {tt}"
-            draw_swarm(axes[row, col], cfg, run["pose"][tt], run["links"][tt], label)
+            draw_swarm(axes[row, col], cfg, run["pose"][tt], run["links"][tt] if "links" in run else None,
+                       label)
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)

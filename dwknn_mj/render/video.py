@@ -83,7 +83,9 @@ def render_run(run_dir: str | Path, out: str | Path, fps: float = 20.0, every: i
     writer = VideoWriter(out, fps)
     try:
         for t in range(0, len(run["pose"]), every):
-            writer.add(r.frame(run["pose"][t], run["links"][t], run["density"][t], t,
+            links_t = run["links"][t] if "links" in run else None
+            density_t = run["density"][t] if "density" in run else None
+            writer.add(r.frame(run["pose"][t], links_t, density_t, t,
                                trails=trails, show_links=links))
     except BaseException:
         writer.abort()
@@ -104,9 +106,10 @@ class LiveVideo:
         self.renderer = SwarmRenderer(cfg, width, height, cameras or ["top"])
         self.writer = VideoWriter(path, fps)
 
-    def on_step(self, step: int, pose: np.ndarray, links: np.ndarray, density: np.ndarray) -> None:
+    def on_step(self, step: int, pose: np.ndarray, telemetry: dict[str, np.ndarray]) -> None:
         if step % self.every == 0:
-            self.writer.add(self.renderer.frame(pose, links, density, step))
+            self.writer.add(self.renderer.frame(pose, telemetry.get("links"),
+                                                telemetry.get("density"), step))
 
     def close(self) -> None:
         self.renderer.close()

@@ -32,7 +32,7 @@ class Messages:
     sender  (N, M) int   sender id (ground truth, for ties and bookkeeping); -1 pads
     range   (N, M) float measured centre-to-centre range, m
     bearing (N, M) float measured bearing in the receiver's frame, rad in (-pi, pi]
-    sent    (N, 10) uint8 the payload each robot has on the air this step; a broadcast is
+    sent    (N, P) uint8 the payload each robot has on the air this step; a broadcast is
             the same bytes for every receiver, so message (i, m) carries sent[sender[i, m]]
     """
 
@@ -43,7 +43,7 @@ class Messages:
 
     @property
     def payload(self) -> np.ndarray:
-        """(N, M, 10) uint8: each message's payload bytes (zeros in padding)."""
+        """(N, M, P) uint8: each message's payload bytes (zeros in padding)."""
         out = self.sent[np.maximum(self.sender, 0)]
         out[self.sender < 0] = 0
         return out
@@ -71,8 +71,10 @@ class RabEmulator:
     planar vector from receiver to sender; range and bearing are read from the sum.
     """
 
-    def __init__(self, params: RabParams, body_radius: float, boxes: np.ndarray, seed: int):
+    def __init__(self, params: RabParams, body_radius: float, boxes: np.ndarray, seed: int,
+                 payload_bytes: int = PAYLOAD_BYTES):
         self.params = params
+        self.payload_bytes = payload_bytes
         self.body_radius = body_radius
         self.boxes = boxes
         self.seed = seed
@@ -80,10 +82,10 @@ class RabEmulator:
 
     def reset(self, n: int) -> None:
         """Forget all payloads: nothing has been sent yet."""
-        self.payloads = np.zeros((n, PAYLOAD_BYTES), dtype=np.uint8)
+        self.payloads = np.zeros((n, self.payload_bytes), dtype=np.uint8)
 
     def broadcast(self, payloads: np.ndarray) -> None:
-        """Each robot writes its (10,) payload; receivers read it next step."""
+        """Each robot writes its (P,) payload; receivers read it next step."""
         self.payloads = np.array(payloads, dtype=np.uint8, copy=True)
 
     def links_in_range(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,160 @@
+"""The DW-KNN aggregation controller (SPEC section 4), composed from the pure pieces.
+
+The only state carried between steps is what a real robot would keep: its own last
+commanded forward speed and, in ``range_rate`` mode, last step's measured ranges.
+``knn`` is the same controller with plain distance weights (the paper's baseline).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import kernels
+from ..config import ConfigError, RobotParams, require
+from ..sensing import payload as pl
+from .base import Action, Controller, Observation, Requirements
+from .links import link_vector, repulsion_vector
+from .motion import wheel_speeds
+from .selection import dwknn_weights, select_k
+from .sph import sph_density
+
+
+@dataclass
+class DWKNNParams:
+    """DW-KNN controller gains and ranges (Table I, SPEC sections 4 and 5)."""
+
+    k: int = 3
+    v_mode: str = "literal"  # "literal": v_i - v_j; "range_rate": d(d_ij)/dt
+    v_max: float = 0.10  # m/s
+    omega_max: float = 180.0  # deg/s
+    d0: float = 0.30  # m, rest length of a virtual link
+    L0: float = 0.10  # m, proximity range used by the repulsion law
+    k_r: float = 1.75
+    k_d: float = 1.25
+    k_w: float = 1.5
+    k_s: float = 1.9
+    h: float = 0.75  # m, SPH smoothing length
+
+
+def _finite(name: str, value: float, low: float, strict: bool) -> None:
+    ok = isinstance(value, (int, float)) and math.isfinite(value) and (
+        value > low if strict else value >= low)
+    require(ok, name, value, f"a finite number {'>' if strict else '>='} {low:g}")
+
+
+class DWKNNController(Controller):
+    """DW-KNN: distance- and density-weighted K nearest neighbours, virtual viscoelastic
+    links, proximity repulsion (Khaldi & Cherif 2017)."""
+
+    name = "dwknn"
+    Params = DWKNNParams
+    selection = "dwknn"  # w_ij = rho_j d_ij; the knn subclass uses w_ij = d_ij
+
+    def __init__(self, params: DWKNNParams, robot: RobotParams, dt: float):
+        super().__init__(params, robot, dt)
+        self.p = params
+        self.angles = np.asarray(robot.prox_angles())
+        self.speed = np.zeros(0)
+        self.prev_range: np.ndarray | None = None
+
+    @classmethod
+    def check_params(cls, c: DWKNNParams, n: int) -> None:
+        kmax = max(n - 1, 1)
+        require(isinstance(c.k, int) and 1 <= c.k <= kmax, "k", c.k,
+                f"an integer, 1 <= k <= n-1 = {kmax}")
+        require(c.v_mode in ("literal", "range_rate"), "v_mode", c.v_mode,
+                "'literal' or 'range_rate'")
+        for name in ("v_max", "omega_max", "d0", "L0"):
+            _finite(name, getattr(c, name), 0.0, strict=True)
+        # The kernel's normalisation 10 / (7 pi h^2) must stay a finite number.
+        require(isinstance(c.h, (int, float)) and math.isfinite(c.h) and 1e-3 <= c.h <= 1e3,
+                "h", c.h, "a smoothing length in [0.001, 1000] m")
+        for name in ("k_r", "k_d", "k_w", "k_s"):
+            _finite(name, getattr(c, name), 0.0, strict=False)
+        robot = RobotParams()
+        require(c.L0 <= robot.prox_range + 1e-12, "L0", c.L0,
+                f"0 < L0 <= the proximity range {robot.prox_range} m")
+        wheel_limit = c.v_max + robot.wheel_base / 2 * math.radians(c.omega_max)
+        if wheel_limit > 1.0:
+            raise ConfigError(f"parameter 'v_max/omega_max' = {(c.v_max, c.omega_max)!r} is not "
+                              "allowed; allowed: a combination whose fastest wheel rim speed "
+                              "is <= 1 m/s")
+
+    def requires(self) -> Requirements:
+        return Requirements(sensors=("rab", "proximity"), payload_bytes=pl.PAYLOAD_BYTES)
+
+    def reset(self, n: int, rng: np.random.Generator | None = None) -> None:
+        self.speed = np.zeros(n)
+        self.prev_range = np.full((n, n), np.nan) if self.p.v_mode == "range_rate" else None
+
+    def relative_speed(self, msgs_range: np.ndarray, sender: np.ndarray,
+                       sender_speed: np.ndarray) -> np.ndarray:
+        """v_ij per message (N, M): literal v_i - v_j, or the measured range rate."""
+        if self.p.v_mode == "literal":
+            return self.speed[:, None] - sender_speed
+        n = len(sender)
+        rows = np.broadcast_to(np.arange(n)[:, None], sender.shape)
+        valid = sender >= 0
+        prev = np.where(valid, self.prev_range[rows, np.maximum(sender, 0)], np.nan)
+        rate = np.where(np.isnan(prev), 0.0, (msgs_range - prev) / self.dt)
+        self.prev_range.fill(np.nan)
+        self.prev_range[rows[valid], sender[valid]] = msgs_range[valid]
+        return rate
+
+    def step(self, obs: Observation) -> Action:
+        m = obs.messages
+        n = len(m.sender)
+        if len(self.speed) != n:
+            self.reset(n)
+        valid = m.valid
+        p = self.p
+        if kernels.HAVE_NUMBA:
+            density = kernels.sph_density(np.ascontiguousarray(m.range, dtype=float),
+                                          np.ascontiguousarray(m.sender, dtype=np.int64), p.h)
+        else:
+            density = sph_density(m.range, valid, p.h)
+        # Every receiver reads the same broadcast bytes: decode each sender's once.
+        rho_sent, v_sent = pl.decode(m.sent)
+        src = np.maximum(m.sender, 0)
+        rho_j, v_j = rho_sent[src], v_sent[src]
+        vrel = self.relative_speed(m.range, m.sender, v_j)
+
+        if obs.step == 0:  # senses and broadcasts only: no density has been received yet
+            wheels = np.zeros((n, 2))
+            self.speed = np.zeros(n)
+            links = np.full((n, p.k), -1, dtype=np.intp)
+            return self._action(wheels, links, density, self.speed)
+
+        weights = dwknn_weights(m.range, rho_j) if self.selection == "dwknn" else m.range
+        cols = select_k(weights, m.range, m.sender, p.k)  # (N, K)
+        selected = cols >= 0
+        if m.sender.shape[1]:
+            c = np.maximum(cols, 0)
+            links = np.where(selected, np.take_along_axis(m.sender, c, axis=1), -1)
+            d_sel = np.take_along_axis(m.range, c, axis=1)
+            b_sel = np.take_along_axis(m.bearing, c, axis=1)
+            v_sel = np.take_along_axis(vrel, c, axis=1)
+        else:
+            links = np.full((n, p.k), -1)
+            d_sel = b_sel = v_sel = np.zeros((n, p.k))
+
+        a = link_vector(d_sel, b_sel, v_sel, selected, p.k_s, p.k_d, p.d0)
+        a += repulsion_vector(obs.proximity, self.angles, p.k_r, p.L0)
+        wheels, v, _ = wheel_speeds(a, p.v_max, p.omega_max, p.k_w, self.robot.wheel_base)
+        self.speed = v
+        return self._action(wheels, links, density, v)
+
+    def _action(self, wheels: np.ndarray, links: np.ndarray, density: np.ndarray,
+                speed: np.ndarray) -> Action:
+        return Action(wheels, pl.encode(density, speed),
+                      {"links": links.astype(np.int32), "density": density, "speed": speed})
+
+
+class KNNController(DWKNNController):
+    """The paper's baseline: the K nearest neighbours by range alone (w_ij = d_ij)."""
+
+    name = "knn"
+    selection = "knn"

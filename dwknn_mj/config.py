@@ -113,6 +113,8 @@ class RunConfig:
     seed: int = 0
     backend: str = "kinematic"
     dt: float = 0.1  # s, control step (ARGoS tick)
+    # trajectory.npz keeps steps 0, K, 2K, ... and the last; metrics.csv has every step
+    record_every: int = 1
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     rab: RabParams = field(default_factory=RabParams)
     arena: ArenaParams = field(default_factory=ArenaParams)
@@ -309,6 +311,8 @@ def validate(cfg: RunConfig) -> RunConfig:
            "an integer in [0, 2^63)")
     _check(cfg.backend in BACKENDS, "backend", cfg.backend, " or ".join(BACKENDS))
     _finite_pos("dt", cfg.dt)
+    _check(isinstance(cfg.record_every, int) and not isinstance(cfg.record_every, bool)
+           and cfg.record_every >= 1, "record_every", cfg.record_every, "an integer >= 1")
 
     from .control.registry import load_controller
 

@@ -29,20 +29,79 @@ PLACEMENT_STREAM = 0x504C_4143  # "PLAC"
 CONTROLLER_STREAM = 0x4354_524C  # "CTRL"
 # Arrays the loop itself records; telemetry may not take these names.
 LOOP_ARRAYS = ("pose", "ground_speed")
+METRICS_BLOCK = 256  # full-rate steps kept in memory before their metrics are computed
+
+
+class RowStore:
+    """Named arrays filled one row (or block of rows) at a time, up to ``capacity`` rows.
+
+    Each name's array is allocated at its first row, with that row's shape and dtype, so
+    a store holds whatever is recorded (pose, any controller's telemetry, metric columns).
+    ``rows`` is how many rows are filled. Checkpoints write only the rows added since the
+    last one (:mod:`dwknn_mj.checkpoint`), so a store's cost on disk grows with the run,
+    not with the number of checkpoints.
+    """
+
+    def __init__(self, capacity: int):
+        self.capacity = int(capacity)
+        self.rows = 0
+        self.arrays: dict[str, np.ndarray] = {}
+
+    def append(self, row: dict[str, np.ndarray]) -> None:
+        """Add one row: each value is that name's row (any shape, same every time)."""
+        self.extend({k: np.asarray(v)[None] for k, v in row.items()})
+
+    def extend(self, block: dict[str, np.ndarray]) -> None:
+        """Add a block of rows: each value is (B, ...) for the same B."""
+        if not block:
+            return
+        lengths = {len(v) for v in block.values()}
+        if len(lengths) != 1:
+            raise ValueError(f"blocks of different lengths {sorted(lengths)}")
+        b = lengths.pop()
+        if self.rows + b > self.capacity:
+            raise ValueError(f"{self.rows + b} rows exceed the capacity {self.capacity}")
+        if self.arrays and set(block) != set(self.arrays):
+            raise ValueError(f"names {sorted(block)} differ from {sorted(self.arrays)}")
+        for name, value in block.items():
+            value = np.asarray(value)
+            if name not in self.arrays:
+                self.arrays[name] = np.zeros((self.capacity, *value.shape[1:]), dtype=value.dtype)
+            self.arrays[name][self.rows:self.rows + b] = value
+        self.rows += b
+
+    def view(self) -> dict[str, np.ndarray]:
+        """The filled rows of each array (views, no copy), in the order first recorded."""
+        return {k: v[:self.rows] for k, v in self.arrays.items()}
+
+    def since(self, start: int) -> dict[str, np.ndarray]:
+        """Rows ``start:rows`` of each array (views)."""
+        return {k: v[start:self.rows] for k, v in self.arrays.items()}
+
+
+def recorded_steps(steps: int, every: int) -> np.ndarray:
+    """The steps a run with ``record_every = every`` keeps in trajectory.npz: 0, every,
+    2 every, ... and the last step ``steps`` (always)."""
+    kept = np.arange(0, steps + 1, every)
+    if kept[-1] != steps:
+        kept = np.append(kept, steps)
+    return kept
 
 
 @dataclass
 class Run:
     """A finished run, as arrays.
 
-    pose       (S+1, N, 3) x, y, yaw sensed at each step
-    telemetry  what the loop and the controller recorded, each (S+1, N, ...): the loop's
+    pose       (R, N, 3) x, y, yaw sensed at each recorded step (R = S+1 unless thinned)
+    telemetry  what the loop and the controller recorded, each (R, N, ...): the loop's
                ``ground_speed`` (measured forward speed, m/s), and the controller's own
                (DW-KNN: ``links`` (S+1, N, K) neighbour ids, -1 where fewer than K;
                ``density`` (S+1, N); ``speed`` (S+1, N) commanded forward speed)
     metrics    columns of metrics.csv, each (S+1,)
     timing     seconds spent per stage over the whole run (setup: model build and reset)
     health     counters from the backend (contacts, penetration, slip, tilt)
+    steps      the step of each row of ``pose`` and the telemetry: every step, or with
+               ``record_every = K`` steps 0, K, 2K, ... and the last (metrics: every step)
 
     Telemetry reads as attributes too: ``run.links`` is ``run.telemetry["links"]``.
     """
@@ -53,6 +112,7 @@ class Run:
     metrics: dict[str, np.ndarray]
     timing: dict[str, float] = field(default_factory=dict)
     health: dict[str, float] = field(default_factory=dict)
+    steps: np.ndarray | None = None
 
     def __getattr__(self, name: str) -> Any:
         telemetry = self.__dict__.get("telemetry", {})
@@ -75,6 +135,26 @@ def make_controller(cfg: RunConfig) -> Controller:
     except Exception as exc:  # the user's constructor: a bad spec, reported as such
         raise ConfigError(f"controller '{cfg.controller.name}' could not be built: "
                           f"{type(exc).__name__}: {exc}") from exc
+
+
+# Simulation attributes built from the configuration, not saved in a checkpoint.
+REBUILT = frozenset({"cfg", "controller", "backend", "rab", "requires", "name", "poses0"})
+
+
+def controller_state(controller: Any) -> Any:
+    """What a checkpoint saves of a controller: its ``state_dict()`` if it has one, else
+    its instance attributes (``vars``), which must then pickle."""
+    hook = getattr(controller, "state_dict", None)
+    return hook() if callable(hook) else dict(vars(controller))
+
+
+def load_controller_state(controller: Any, state: Any) -> None:
+    """Inverse of :func:`controller_state` on a controller freshly built and reset."""
+    hook = getattr(controller, "load_state_dict", None)
+    if callable(hook):
+        hook(state)
+    else:
+        vars(controller).update(state)
 
 
 class Simulation:
@@ -143,8 +223,12 @@ class Simulation:
             raise ControllerError(f"controller '{self.name}' raised {type(exc).__name__} in "
                                   f"reset: {exc}") from exc
         steps = cfg.steps
-        self.pose = np.empty((steps + 1, n, 3))
-        self.telemetry: dict[str, np.ndarray] = {"ground_speed": np.empty((steps + 1, n))}
+        # What trajectory.npz keeps (every record_every-th step and the last), the metric
+        # columns (every step), and the full-rate steps whose metrics are not computed yet.
+        self.recorded = RowStore(len(recorded_steps(steps, cfg.record_every)))
+        self.metric_rows = RowStore(steps + 1)
+        self._block: list[dict[str, np.ndarray]] = []
+        self._block_start = 0
         self.last_wheels = np.zeros((n, 2))
         self.step_index = 0
         return self._observe(count_rays=False)
@@ -186,9 +270,15 @@ class Simulation:
             t0 = time.perf_counter()
             self.rab.broadcast(payload)
             self.timing["rab"] += time.perf_counter() - t0
-        self.pose[step] = self.state.pose
-        self.telemetry["ground_speed"][step] = self.state.speed
-        self._record(action.telemetry, step)
+        own = self._record(action.telemetry, step)
+        row = {"pose": self.state.pose, **own, "ground_speed": self.state.speed}
+        if step % cfg.record_every == 0 or step == cfg.steps:
+            self.recorded.append(row)
+        # Full-rate rows wait (copied: a controller may reuse its arrays) until a block's
+        # metrics are computed, so memory stays bounded however long the run.
+        self._block.append({k: np.array(v, copy=True) for k, v in row.items()})
+        if len(self._block) >= METRICS_BLOCK or step == cfg.steps:
+            self._flush_metrics()
         self.step_index += 1
         if step >= cfg.steps:
             return None
@@ -233,11 +323,13 @@ class Simulation:
                                           f"{step}; expected uint8 bytes")
         return wheels, payload
 
-    def _record(self, telemetry: dict[str, np.ndarray], step: int) -> None:
+    def _record(self, telemetry: dict[str, np.ndarray], step: int) -> dict[str, np.ndarray]:
+        """The controller's telemetry for this step as arrays, checked against its first."""
         who = f"controller '{self.name}'"
         if not isinstance(telemetry, dict):
             raise ControllerError(f"{who} returned telemetry that is not a dict at step {step}")
-        own = self.telemetry
+        shapes = self.__dict__.setdefault("_telemetry_shapes", {})
+        own: dict[str, np.ndarray] = {}
         expected = getattr(self, "_telemetry_keys", None)
         if expected is None:
             for key in telemetry:
@@ -253,12 +345,65 @@ class Simulation:
             if arr.ndim < 1 or arr.shape[0] != self.cfg.n:
                 raise ControllerError(f"{who} telemetry '{key}' has shape {arr.shape} at step "
                                       f"{step}; expected one row per robot (N = {self.cfg.n})")
-            if key not in own:
-                own[key] = np.zeros((self.cfg.steps + 1, *arr.shape), dtype=arr.dtype)
-            elif own[key].shape[1:] != arr.shape:
+            if key not in shapes:
+                shapes[key] = (arr.shape, arr.dtype)
+            elif shapes[key][0] != arr.shape:
                 raise ControllerError(f"{who} telemetry '{key}' changed shape to {arr.shape} at "
-                                      f"step {step}; it was {own[key].shape[1:]}")
-            own[key][step] = arr
+                                      f"step {step}; it was {shapes[key][0]}")
+            own[key] = arr.astype(shapes[key][1], copy=False)
+        return own
+
+    def _flush_metrics(self) -> None:
+        """Compute the metrics of the full-rate steps held back, append them, drop the rows.
+
+        Every metric is a function of one step's data, so computing them a block at a time
+        gives the same columns as computing them over the whole run at once."""
+        if not self._block:
+            return
+        t0 = time.perf_counter()
+        block = {k: np.stack([row[k] for row in self._block]) for k in self._block[0]}
+        pose = block.pop("pose")
+        series = metrics.timeseries(pose, block, self.cfg)
+        series["step"] = np.arange(self._block_start, self._block_start + len(pose))
+        self.metric_rows.extend(series)
+        self._block_start += len(pose)
+        self._block = []
+        self.timing["metrics"] += time.perf_counter() - t0
+
+    # -- checkpoints -------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        """Everything that changes during the run, to continue it later: the backend's and
+        the RAB's state, the controller's (:func:`controller_state`), and every attribute of
+        this object except those rebuilt from the configuration (:data:`REBUILT`) - the
+        recorded rows, metric columns, counters, timings, the current step and state.
+        Held back metric rows are computed first, so the state holds none.
+
+        The values are the live objects (no copies): serialise them before stepping on."""
+        if self.step_index < 0:
+            raise RuntimeError("state_dict() needs reset() first")
+        self._flush_metrics()
+        state = {k: v for k, v in vars(self).items() if k not in REBUILT}
+        state["backend"] = self.backend.get_state()
+        state["rab"] = None if self.rab is None else self.rab.get_state()
+        state["controller"] = controller_state(self.controller)
+        return state
+
+    def load_state_dict(self, state: dict[str, Any]) -> Observation | None:
+        """Continue from :meth:`state_dict` of a run of the same configuration: restore it
+        (building the physics first if :meth:`reset` was not called) and return the
+        observation of the step to decide next (None if that run was done)."""
+        if self.step_index < 0:
+            self.reset()
+        state = dict(state)
+        self.backend.set_state(state.pop("backend"))
+        rab = state.pop("rab")
+        if (rab is None) != (self.rab is None):
+            raise ValueError("the state's RAB does not match this run's controller")
+        if rab is not None:
+            self.rab.set_state(rab)
+        load_controller_state(self.controller, state.pop("controller"))
+        vars(self).update(state)
+        return None if self.done else self._observe(count_rays=False)
 
     def close(self) -> None:
         """Release the backend."""
@@ -270,14 +415,16 @@ class Simulation:
             raise RuntimeError("result() needs a finished run")
         t = dict(self.timing)
         t["physics"] -= t["proximity"]
-        t0 = time.perf_counter()
-        series = metrics.timeseries(self.pose, self.telemetry, self.cfg)
-        t["metrics"] = time.perf_counter() - t0
+        series = self.metric_rows.view()
+        series = {"step": series.pop("step"), **series}
         health = dict(self.health)
         if health["slip_samples"]:
             health["slip_mean"] = health["slip_sum"] / health["slip_samples"]
         health.pop("slip_sum")
-        return Run(self.cfg, self.pose, self.telemetry, series, t, health)
+        recorded = self.recorded.view()
+        pose = recorded.pop("pose")
+        return Run(self.cfg, pose, recorded, series, t, health,
+                   recorded_steps(self.cfg.steps, self.cfg.record_every))
 
 
 def simulate(cfg: RunConfig, progress: Callable[[int, int], None] | None = None,

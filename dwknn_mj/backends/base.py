@@ -54,3 +54,12 @@ class Backend(Protocol):
     def close(self) -> None:
         """Release resources."""
         ...
+
+    def get_state(self) -> dict:
+        """Everything that changes while stepping (a copy, picklable), for checkpoints."""
+        ...
+
+    def set_state(self, state: dict) -> None:
+        """Restore :meth:`get_state` after ``reset`` with the same configuration and poses;
+        stepping on gives bit-identical results to never having stopped."""
+        ...

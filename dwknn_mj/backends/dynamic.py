@@ -98,6 +98,35 @@ class DynamicBackend:
     def close(self) -> None:
         self.model = self.data = None
 
+    # -- checkpoints -----------------------------------------------------------------------
+    def get_state(self) -> dict:
+        """Everything needed to continue exactly from here: MuJoCo's full integration state
+        (``mjSTATE_INTEGRATION``: time, qpos, qvel, act, warm start, controls, applied
+        forces, ...), MuJoCo's warning counters and the backend's own clock and warning
+        baseline. Copies, safe to keep while stepping on."""
+        m, d = self.model, self.data
+        sig = int(mujoco.mjtState.mjSTATE_INTEGRATION)
+        buf = np.empty(mujoco.mj_stateSize(m, sig))
+        mujoco.mj_getState(m, d, buf, sig)
+        return {"integration": buf, "signature": sig, "time": self.time,
+                "warnings": np.array([w.number for w in d.warning]),
+                "warning_baseline": np.array(self._warnings)}
+
+    def set_state(self, state: dict) -> None:
+        """Restore :meth:`get_state` into this backend, after ``reset`` with the same
+        configuration and initial poses (the same compiled model)."""
+        m, d = self.model, self.data
+        sig = int(state["signature"])
+        buf = np.asarray(state["integration"], dtype=float)
+        if buf.shape != (mujoco.mj_stateSize(m, sig),):
+            raise ValueError(f"MuJoCo state of {buf.size} numbers; this model's has "
+                             f"{mujoco.mj_stateSize(m, sig)}")
+        mujoco.mj_setState(m, d, buf, sig)
+        for w, count in zip(d.warning, state["warnings"], strict=True):
+            w.number = int(count)
+        self._warnings = np.array(state["warning_baseline"])
+        self.time = float(state["time"])
+
     # -- reading the state -----------------------------------------------------------------
     def poses(self) -> np.ndarray:
         """(N, 3) x, y, yaw from the free joints."""

@@ -149,3 +149,15 @@ class KinematicBackend:
 
     def close(self) -> None:
         pass
+
+    def get_state(self) -> dict:
+        """The whole state (poses and clock): the kinematic model has no velocities."""
+        return {"pose": self.pose.copy(), "time": self.time}
+
+    def set_state(self, state: dict) -> None:
+        """Restore :meth:`get_state`."""
+        pose = np.array(state["pose"], dtype=float)
+        if pose.shape != (self.n, 3):
+            raise ValueError(f"poses of shape {pose.shape}; this run has ({self.n}, 3)")
+        self.pose = pose
+        self.time = float(state["time"])

@@ -8,6 +8,12 @@ runs on every backend. Vectorised over robots is the fast path and is allowed, b
 robot's row may depend only on that robot's own row of the observation and its own state
 (``tests/test_controller_interface.py`` permutes the robots to check it).
 
+Checkpoints (``dwknn run --checkpoint-every``, ``--resume``) save a controller between two
+steps with ``state_dict()`` and restore it with ``load_state_dict()``; the defaults pickle
+its instance attributes, so a controller whose state is plain data needs nothing more. Its
+randomness must come from the ``rng`` given to ``reset`` (a numpy Generator pickles with
+its position), never from global state.
+
 ``docs/controllers.md`` walks through writing one; ``experiments/random_walk.py`` is a
 complete example.
 """
@@ -127,3 +133,16 @@ class Controller:
     def step(self, obs: Observation) -> Action:
         """The action for this control step."""
         raise NotImplementedError
+
+    def state_dict(self) -> Any:
+        """What a checkpoint saves of this controller between two steps, so that a resumed
+        run continues bit for bit. The default is every instance attribute (``vars``), which
+        must then pickle: numpy arrays, numbers, lists, dicts, dataclasses, generators.
+        Override it together with :meth:`load_state_dict` when some state does not pickle
+        (an open file, a handle to a compiled model) or is rebuilt from the parameters."""
+        return dict(vars(self))
+
+    def load_state_dict(self, state: Any) -> None:
+        """Restore :meth:`state_dict` into a controller built with the same parameters and
+        ``reset`` for the same ``n``."""
+        vars(self).update(state)

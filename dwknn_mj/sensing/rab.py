@@ -84,6 +84,16 @@ class RabEmulator:
         """Forget all payloads: nothing has been sent yet."""
         self.payloads = np.zeros((n, self.payload_bytes), dtype=np.uint8)
 
+    def get_state(self) -> dict:
+        """The payloads in flight (sent this step, received next); the noise and loss
+        streams are keyed by step and need no saving."""
+        return {"payloads": None if self.payloads is None else self.payloads.copy()}
+
+    def set_state(self, state: dict) -> None:
+        """Restore :meth:`get_state`."""
+        p = state["payloads"]
+        self.payloads = None if p is None else np.array(p, dtype=np.uint8)
+
     def broadcast(self, payloads: np.ndarray) -> None:
         """Each robot writes its (P,) payload; receivers read it next step."""
         self.payloads = np.array(payloads, dtype=np.uint8, copy=True)

@@ -76,7 +76,8 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     if getattr(args, "controller", None) is not None:  # before --set: it picks the parameters
         apply_overrides(cfg, {"controller.name": args.controller})
     apply_overrides(cfg, parse_set(getattr(args, "set", []) or []))
-    flags = {k: getattr(args, k, None) for k in ("n", "k", "steps", "seed", "backend")}
+    flags = {k: getattr(args, k, None) for k in ("n", "k", "steps", "seed", "backend",
+                                                 "record_every")}
     apply_overrides(cfg, {k: v for k, v in flags.items() if v is not None})
     return validate(cfg)
 
@@ -170,22 +171,78 @@ def cmd_run(args: argparse.Namespace) -> int:
         return _run(args, stop)
 
 
+# What a resumed run may be given besides --resume (nothing that changes what it computes).
+_RESUME_ALLOWED = {"resume", "quiet", "func", "command"}
+
+
+def _resume_extras(args: argparse.Namespace) -> list[str]:
+    """The options given besides --resume (they would be ignored: refused instead)."""
+    defaults = vars(build_parser().parse_args(["run"]))
+    extras = []
+    for dest, value in vars(args).items():
+        if dest in _RESUME_ALLOWED or value == defaults.get(dest):
+            continue
+        extras.append({"n": "-n", "k": "-k"}.get(dest, "--" + dest.replace("_", "-")))
+    return extras
+
+
 def _run(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
+    from . import checkpoint as ckp
     from .backends import PhysicsError
     from .control import ControllerError
-    from .results import check_output_dir, write_failure, write_run
-    from .simulation import simulate
+    from .results import OutputError, check_output_dir, run_status, write_failure, write_run
 
-    cfg = config_from_args(args)
-    out = Path(args.out) if args.out else default_out(cfg)
-    check_output_dir(out, args.overwrite)
     video = None
-    if args.video:
-        from .render.video import LiveVideo, check_video_path
+    if args.resume is not None:
+        extras = _resume_extras(args)
+        if extras:
+            raise ConfigError(f"--resume takes nothing else: the run goes on as it was started "
+                              f"(drop {', '.join(extras)})")
+        out = Path(args.resume)
+        status = run_status(out)
+        if status == "complete":
+            raise OutputError(f"--resume '{out}': that run is complete; nothing to resume")
+        if status == "failed":
+            raise OutputError(f"--resume '{out}': that run failed (see {out}/status.json); "
+                              "nothing to resume")
+        if ckp.unfinished(out) is None:
+            raise OutputError(f"--resume '{out}': no unfinished run there to resume "
+                              "(no checkpoint)")
+        sim, obs, ck, meta = ckp.resume(out)
+        cfg = sim.cfg
+        try:  # as the first session would have: its own --overwrite, or an empty folder
+            check_output_dir(out, bool(meta.get("options", {}).get("overwrite")))
+        except BaseException:
+            sim.close()
+            raise
+        if meta.get("options", {}).get("video") and not args.quiet:
+            print(f"dwknn run: resuming at step {meta['step']}; the live video is not "
+                  "continued (dwknn render makes one from the finished run)", file=sys.stderr)
+    else:
+        cfg = config_from_args(args)
+        out = Path(args.out) if args.out else default_out(cfg)
+        every = ckp.parse_interval(args.checkpoint_every)
+        check_output_dir(out, args.overwrite)
+        left = ckp.unfinished(out)
+        if left is not None and not args.overwrite:
+            raise OutputError(f"--out '{out}' has an unfinished run (step {left['step']} of "
+                              f"{left['steps']}): continue it with 'dwknn run --resume {out}', "
+                              "or pass --overwrite to start over")
+        if args.video:
+            from .render.video import LiveVideo, check_video_path
 
-        check_video_path(args.video, args.overwrite)
-        video = LiveVideo(cfg, args.video, fps=args.fps, every=args.every,
-                          width=args.width, height=args.height)
+            check_video_path(args.video, args.overwrite)
+            video = LiveVideo(cfg, args.video, fps=args.fps, every=args.every,
+                              width=args.width, height=args.height)
+        try:
+            sim, obs, ck = ckp.start(cfg, out, every,
+                                     options={"checkpoint_every": str(every),
+                                              "video": bool(args.video),
+                                              "overwrite": bool(args.overwrite)})
+        except BaseException:
+            if video:
+                video.abort()
+            raise
     progress = Progress(f"{cfg.backend} N={cfg.n}", enabled=None if not args.quiet else False)
 
     def tick(done: int, total: int) -> None:
@@ -195,22 +252,34 @@ def _run(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
     t0 = time.perf_counter()
     try:
         stop.check()
-        run = simulate(cfg, progress=tick, on_step=video.on_step if video else None)
+        run = ckp.drive(sim, obs, ck, progress=tick, on_step=video.on_step if video else None)
         stop.check()
     except (PhysicsError, ControllerError) as exc:
         if video:
             video.abort()
         what = "physics failure" if isinstance(exc, PhysicsError) else "controller failure"
         write_failure(cfg, out, "failed", f"{what}: {exc}")
+        ckp.discard(out)  # the same state would fail the same way: nothing to resume
         print(f"dwknn run: {what}: {exc}; recorded in {out}/status.json", file=sys.stderr)
         return EXIT_PHYSICS
     except (KeyboardInterrupt, _Terminated):
-        print("\ndwknn run: interrupted; no results written", file=sys.stderr)
         if video:
             video.abort()
+        left = ckp.unfinished(out)
+        if left is not None and left["step"]:
+            print(f"\ndwknn run: interrupted at step {left['step']} of {left['steps']}; "
+                  f"continue with 'dwknn run --resume {out}'", file=sys.stderr)
+        else:
+            ckp.discard(out)
+            print("\ndwknn run: interrupted; no results written", file=sys.stderr)
         return 130
-    wall = time.perf_counter() - t0
-    write_run(run, out, extra={"wall_time_s": wall})
+    wall = ck.wall() if ck is not None else time.perf_counter() - t0
+    extra: dict = {"wall_time_s": wall}
+    if ck is not None:
+        extra["checkpoints"] = {"every": str(ck.every), "written": ck.count,
+                                "seconds": ck.seconds_spent, "resumed_at_steps": ck.resumed_at}
+    write_run(run, out, extra=extra)
+    ckp.discard(out)
     if video:
         video.close()
     if not args.quiet:
@@ -242,7 +311,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from .sweep import run_sweep
 
     return run_sweep(args.config, args.out, workers=args.workers, scheduler=args.scheduler,
-                     quiet=args.quiet)
+                     quiet=args.quiet, checkpoint_every=args.checkpoint_every)
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
@@ -289,7 +358,16 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="run one simulation and write a run folder")
     _config_args(p)
     p.add_argument("--out", metavar="DIR", help="run folder (default runs/<backend>-n<N>-k<K>-seed<S>)")
-    p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace a non-empty --out (and discard its unfinished run)")
+    p.add_argument("--record-every", type=int, dest="record_every", metavar="K",
+                   help="trajectory.npz keeps steps 0, K, 2K, ... and the last; metrics "
+                        "still every step (default 1)")
+    p.add_argument("--checkpoint-every", default="30s", metavar="STEPS|SECONDSs",
+                   help="save the run's state every STEPS steps or every SECONDS s of wall "
+                        "time (default 30s; 0 = never), for --resume")
+    p.add_argument("--resume", metavar="DIR",
+                   help="continue the unfinished run whose --out was DIR (nothing else)")
     p.add_argument("--video", metavar="FILE.mp4|gif", help="render while running")
     p.add_argument("--quiet", action="store_true")
     _video_args(p)
@@ -319,6 +397,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: cores)")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on a Dask cluster")
+    p.add_argument("--checkpoint-every", default="30s", metavar="STEPS|SECONDSs",
+                   help="each run saves its state this often (default 30s; 0 = never); an "
+                        "interrupted sweep continues its unfinished runs from there")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_sweep)
 

@@ -100,22 +100,42 @@ def expand(base: dict[str, Any], grid: dict[str, list]) -> list[dict[str, Any]]:
     return runs
 
 
-def run_one(run_dir: str, overrides: dict[str, Any]) -> tuple[str, str, float]:
-    """Worker: one run into ``run_dir`` (atomic). Returns (dir, status, wall seconds)."""
+def run_one(run_dir: str, overrides: dict[str, Any],
+            checkpoint_every: str = "30s") -> tuple[str, str, float]:
+    """Worker: one run into ``run_dir`` (atomic), checkpointed at ``checkpoint_every`` and
+    continued from its checkpoint when an earlier sweep was stopped in the middle of it.
+    Returns (dir, status, wall seconds of this call)."""
+    from . import checkpoint as ckp
     from .backends import PhysicsError
     from .control import ControllerError
     from .results import write_failure, write_run
-    from .simulation import simulate
 
     cfg = validate(apply_overrides(RunConfig(), overrides))
+    every = ckp.parse_interval(checkpoint_every)
     t0 = time.perf_counter()
+    started = None
+    if ckp.unfinished(run_dir) is not None:
+        try:
+            sim, obs, ck, _ = ckp.resume(run_dir, every, expect=cfg)
+            started = (sim, obs, ck)
+        except ckp.CheckpointError:  # damaged, another version or config: start over
+            started = None
+    if started is None:
+        started = ckp.start(cfg, run_dir, every, options={"checkpoint_every": str(every)})
+    sim, obs, ck = started
     try:
-        run = simulate(cfg)
+        run = ckp.drive(sim, obs, ck)
     except (PhysicsError, ControllerError) as exc:
         write_failure(cfg, run_dir, "failed", str(exc))
+        ckp.discard(run_dir)
         return run_dir, "failed", time.perf_counter() - t0
     wall = time.perf_counter() - t0
-    write_run(run, run_dir, extra={"wall_time_s": wall})
+    extra: dict[str, Any] = {"wall_time_s": ck.wall() if ck is not None else wall}
+    if ck is not None:
+        extra["checkpoints"] = {"every": str(ck.every), "written": ck.count,
+                                "seconds": ck.seconds_spent, "resumed_at_steps": ck.resumed_at}
+    write_run(run, run_dir, extra=extra)
+    ckp.discard(run_dir)
     return run_dir, "complete", wall
 
 
@@ -156,9 +176,15 @@ def make_executor(workers: int | None, scheduler: str | None) -> tuple[Executor,
 
 
 def run_sweep(grid_file: str | Path, out: str | Path, workers: int | None = None,
-              scheduler: str | None = None, quiet: bool = False) -> int:
-    """Run (or resume) the grid in ``grid_file`` into ``out``; 0 when every run completed."""
+              scheduler: str | None = None, quiet: bool = False,
+              checkpoint_every: str = "30s") -> int:
+    """Run (or resume) the grid in ``grid_file`` into ``out``; 0 when every run completed.
+    Each run checkpoints at ``checkpoint_every``; a run stopped half way continues from its
+    checkpoint."""
+    from .checkpoint import parse_interval
     from .cli import Progress
+
+    parse_interval(checkpoint_every)  # a bad interval is refused before anything runs
 
     if workers is not None and workers < 1:
         raise ConfigError(f"parameter 'workers' = {workers} is not allowed; allowed: an integer >= 1")
@@ -189,7 +215,8 @@ def run_sweep(grid_file: str | Path, out: str | Path, workers: int | None = None
     failed = sum(1 for s in state.values() if s == "failed")
     executor, client = make_executor(workers, scheduler)
     try:
-        futures = {executor.submit(run_one, str(runs_dir / r["id"]), r["overrides"]): r["id"]
+        futures = {executor.submit(run_one, str(runs_dir / r["id"]), r["overrides"],
+                                   str(checkpoint_every)): r["id"]
                    for r in todo}
         for k, fut in enumerate(as_completed(futures), start=1):
             rid = futures[fut]

@@ -96,7 +96,9 @@ def test_sigterm_mid_run_leaves_nothing_that_looks_complete(tmp_path):
     assert p.returncode == 130 and "interrupted" in err
     assert (out / "old.txt").read_text() == "previous results"  # untouched
     assert not (out / "metrics.csv").exists()
-    assert not [q for q in tmp_path.iterdir() if q.name.startswith(".")]  # no staging left
+    # No staging left; only the checkpoint of the step it stopped at, which --resume finds.
+    assert [q.name for q in tmp_path.iterdir() if q.name.startswith(".")] == [".r.inprogress"]
+    assert f"continue with 'dwknn run --resume {out}'" in err
 
 
 def test_model_command_writes_loadable_mjcf(tmp_path):

@@ -19,7 +19,7 @@ from .config import (
     BACKENDS,
     ConfigError,
     RunConfig,
-    apply_overrides,
+    apply_sources,
     load_toml,
     parse_set,
     validate,
@@ -70,15 +70,11 @@ def _config_args(p: argparse.ArgumentParser, backend_default: str | None = None)
 
 def config_from_args(args: argparse.Namespace) -> RunConfig:
     """Defaults < TOML < --set < explicit flags; validated."""
-    cfg = RunConfig()
-    if getattr(args, "config", None):
-        apply_overrides(cfg, load_toml(args.config))
-    if getattr(args, "controller", None) is not None:  # before --set: it picks the parameters
-        apply_overrides(cfg, {"controller.name": args.controller})
-    apply_overrides(cfg, parse_set(getattr(args, "set", []) or []))
-    flags = {k: getattr(args, k, None) for k in ("n", "k", "steps", "seed", "backend")}
-    apply_overrides(cfg, {k: v for k, v in flags.items() if v is not None})
-    return validate(cfg)
+    toml = load_toml(args.config) if getattr(args, "config", None) else {}
+    flags = {k: getattr(args, k, None) for k in ("controller", "n", "k", "steps", "seed", "backend")}
+    flags = {k: v for k, v in flags.items() if v is not None}
+    sets = parse_set(getattr(args, "set", []) or [])
+    return validate(apply_sources(RunConfig(), [toml, sets, flags]))
 
 
 def default_out(cfg: RunConfig) -> Path:

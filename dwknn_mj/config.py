@@ -349,11 +349,17 @@ def validate(cfg: RunConfig) -> RunConfig:
 def make_config(toml: str | Path | None = None, overrides: dict[str, Any] | None = None,
                 **kwargs: Any) -> RunConfig:
     """Defaults, then a TOML file, then ``overrides``, then keyword arguments; validated."""
-    cfg = RunConfig()
-    if toml is not None:
-        apply_overrides(cfg, load_toml(toml))
-    if overrides:
-        apply_overrides(cfg, overrides)
-    if kwargs:
-        apply_overrides(cfg, kwargs)
-    return validate(cfg)
+    sources = [load_toml(toml) if toml is not None else {}, overrides or {}, kwargs]
+    return validate(apply_sources(RunConfig(), sources))
+
+
+def apply_sources(cfg: RunConfig, sources: list[dict[str, Any]]) -> RunConfig:
+    """Apply override dicts in order of precedence (later wins). The controller is chosen
+    first, by the last source that names one, so every source's controller parameters
+    are read as that controller's."""
+    names = [s[k] for s in sources for k in _CONTROLLER_NAME_KEYS if k in s]
+    if names:
+        set_controller(cfg, names[-1])
+    for source in sources:
+        apply_overrides(cfg, {k: v for k, v in source.items() if k not in _CONTROLLER_NAME_KEYS})
+    return cfg

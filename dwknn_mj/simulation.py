@@ -9,6 +9,8 @@ what the controller declared it needs (``Controller.requires``) is what it is gi
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -18,8 +20,15 @@ import numpy as np
 
 from . import metrics
 from .backends import make_backend
-from .config import ConfigError, RunConfig, validate
-from .control import Action, Controller, ControllerError, Observation, load_controller
+from .config import ConfigError, ControllerConfig, RunConfig, validate
+from .control import (
+    Action,
+    Controller,
+    ControllerError,
+    NoParams,
+    Observation,
+    load_controller,
+)
 from .control.registry import check_controller_class, check_requirements
 from .geometry import arena_boxes
 from .placement import random_poses
@@ -91,11 +100,17 @@ class Simulation:
     def __init__(self, cfg: RunConfig, controller: Controller | None = None,
                  poses: np.ndarray | None = None):
         validate(cfg)
-        self.cfg = cfg
         if controller is None:
             controller = make_controller(cfg)
-        else:
-            check_controller_class(type(controller), type(controller).__name__)
+        else:  # record what actually runs: the instance's class and parameters
+            cls = type(controller)
+            check_controller_class(cls, cls.__name__)
+            params = getattr(controller, "params", None)
+            cfg = copy.deepcopy(cfg)
+            cfg.controller = ControllerConfig(
+                name=f"{cls.__module__}:{cls.__qualname__}",
+                params=params if dataclasses.is_dataclass(params) else NoParams())
+        self.cfg = cfg
         self.controller = controller
         self.name = getattr(controller, "name", "") or type(controller).__name__
         try:

@@ -76,7 +76,7 @@ class SwarmRenderer:
         self.chassis = np.array([m.geom(robot_prefix(i) + "chassis").id for i in range(cfg.n)])
         # Density scale: the M4 kernel's value at zero distance is sigma; a robot in a
         # crowd reaches a few sigma. Fixed per video so colours mean the same throughout.
-        sigma = 10.0 / (7.0 * math.pi * cfg.controller.h ** 2)
+        sigma = 10.0 / (7.0 * math.pi * getattr(cfg.controller, "h", 0.75) ** 2)
         self.density_max = density_max or 6.0 * sigma
         self.follow = mujoco.MjvCamera()
         self.follow.type = mujoco.mjtCamera.mjCAMERA_FREE

@@ -141,3 +141,21 @@ def test_range_rate_mode_uses_measured_rate():
         m = _messages([[1], [-1]], [[d], [0.0]], [[0.0], [0.0]], [[0, 0]], [[0, 0]])
         rates.append(c.relative_speed(m.range, m.sender, np.zeros((2, 1)))[0, 0])
     assert rates == pytest.approx([0.0, 0.2, 0.3])
+
+
+def test_compiled_selection_and_density_match_their_numpy_references():
+    from dwknn_mj.control.selection import select_k_reference
+    from dwknn_mj.control.sph import sph_density_reference
+
+    rng = np.random.default_rng(3)
+    for trial in range(50):
+        n, m, k = rng.integers(1, 12), rng.integers(0, 15), rng.integers(1, 6)
+        sender = rng.integers(-1, 30, (n, m)).astype(np.int64)
+        # Coarse values so that ties in weight and range really occur.
+        w = rng.integers(0, 4, (n, m)).astype(float)
+        d = rng.integers(0, 3, (n, m)).astype(float) * 0.5
+        assert np.array_equal(select_k(w, d, sender, int(k)),
+                              select_k_reference(w, d, sender, int(k))), trial
+        r = rng.uniform(0, 2, (n, m))
+        assert np.allclose(sph_density(r, sender >= 0, 0.75),
+                           sph_density_reference(r, sender >= 0, 0.75), atol=1e-12)

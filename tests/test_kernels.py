@@ -87,21 +87,3 @@ def test_overlap_resolution_matches_numpy():
     c = kernels.resolve_overlaps(x, y, R_S, boxes, OVERLAP_TOLERANCE, MAX_RESOLVE_ITERATIONS)
     assert c == c_ref
     assert np.allclose(np.column_stack([x, y]), ref, atol=1e-12)
-
-
-def test_selection_and_density_match_numpy():
-    from dwknn_mj.control.selection import select_k_numpy
-    from dwknn_mj.control.sph import sph_density
-
-    rng = np.random.default_rng(3)
-    for trial in range(50):
-        n, m, k = rng.integers(1, 12), rng.integers(0, 15), rng.integers(1, 6)
-        sender = rng.integers(-1, 30, (n, m)).astype(np.int64)
-        # Coarse values so that ties in weight and range really occur.
-        w = rng.integers(0, 4, (n, m)).astype(float)
-        d = rng.integers(0, 3, (n, m)).astype(float) * 0.5
-        assert np.array_equal(kernels.select_k(w, d, sender, int(k)),
-                              select_k_numpy(w, d, sender, int(k))), trial
-        r = rng.uniform(0, 2, (n, m))
-        assert np.allclose(kernels.sph_density(r, sender, 0.75),
-                           sph_density(r, sender >= 0, 0.75), atol=1e-12)

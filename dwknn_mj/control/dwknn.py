@@ -12,7 +12,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import kernels
 from ..config import ConfigError, RobotParams, require
 from ..sensing import payload as pl
 from .base import Action, Controller, Observation, Requirements
@@ -111,11 +110,7 @@ class DWKNNController(Controller):
             self.reset(n)
         valid = m.valid
         p = self.p
-        if kernels.HAVE_NUMBA:
-            density = kernels.sph_density(np.ascontiguousarray(m.range, dtype=float),
-                                          np.ascontiguousarray(m.sender, dtype=np.int64), p.h)
-        else:
-            density = sph_density(m.range, valid, p.h)
+        density = sph_density(m.range, valid, p.h)
         # Every receiver reads the same broadcast bytes: decode each sender's once.
         rho_sent, v_sent = pl.decode(m.sent)
         src = np.maximum(m.sender, 0)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import kernels
+from . import _dwknn_kernels
 
 
 def dwknn_weights(ranges: np.ndarray, rho: np.ndarray) -> np.ndarray:
@@ -17,18 +17,17 @@ def select_k(weights: np.ndarray, ranges: np.ndarray, sender: np.ndarray, k: int
     """Column indices (N, K) of the K messages with the smallest weight; -1 where fewer.
 
     Ties go to the smaller range, then the smaller sender id. Padding (sender -1) is never
-    selected. (A compiled version with the same contract runs when numba is present.)
+    selected. Compiled (``_dwknn_kernels.select_k``); :func:`select_k_reference` is its
+    numpy twin.
     """
-    if kernels.HAVE_NUMBA:
-        return kernels.select_k(np.ascontiguousarray(weights, dtype=float),
-                                np.ascontiguousarray(ranges, dtype=float),
-                                np.ascontiguousarray(sender, dtype=np.int64), int(k))
-    return select_k_numpy(weights, ranges, sender, k)
+    return _dwknn_kernels.select_k(np.ascontiguousarray(weights, dtype=float),
+                                   np.ascontiguousarray(ranges, dtype=float),
+                                   np.ascontiguousarray(sender, dtype=np.int64), int(k))
 
 
-def select_k_numpy(weights: np.ndarray, ranges: np.ndarray, sender: np.ndarray, k: int
-                   ) -> np.ndarray:
-    """Reference implementation of :func:`select_k` (a lexsort)."""
+def select_k_reference(weights: np.ndarray, ranges: np.ndarray, sender: np.ndarray, k: int
+                       ) -> np.ndarray:
+    """Numpy reference of :func:`select_k` (a lexsort; the tests' oracle)."""
     n, m = sender.shape
     out = np.full((n, k), -1, dtype=np.intp)
     if m == 0:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import _dwknn_kernels
+
 
 def m4_kernel(d: np.ndarray, h: float) -> np.ndarray:
     """W(d, h) = sigma f(d/h), sigma = 10 / (7 pi h^2), support 2h. Any shape."""
@@ -15,4 +17,10 @@ def m4_kernel(d: np.ndarray, h: float) -> np.ndarray:
 
 def sph_density(ranges: np.ndarray, valid: np.ndarray, h: float) -> np.ndarray:
     """rho_i = sum_j W(d_ij, h) over received messages; (N, M) -> (N,). Self not counted."""
+    return _dwknn_kernels.sph_density(np.ascontiguousarray(ranges, dtype=float),
+                                      np.ascontiguousarray(valid, dtype=np.bool_), float(h))
+
+
+def sph_density_reference(ranges: np.ndarray, valid: np.ndarray, h: float) -> np.ndarray:
+    """Numpy reference of :func:`sph_density` (the tests' oracle)."""
     return np.sum(np.where(valid, m4_kernel(ranges, h), 0.0), axis=1)

@@ -88,9 +88,18 @@ def test_sigterm_mid_run_leaves_nothing_that_looks_complete(tmp_path):
     (out / "old.txt").write_text("previous results")
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     p = subprocess.Popen(PY + ["run", "--backend", "dynamic", "-n", "50", "--steps", "100000",
-                               "--out", str(out), "--overwrite", "--quiet"], env=env,
+                               "--out", str(out), "--overwrite", "--quiet",
+                               "--checkpoint-every", "5"], env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(4)
+    status = tmp_path / ".r.inprogress" / "status.json"
+    deadline = time.time() + 120
+    while time.time() < deadline:  # until the loop runs and has checkpointed
+        try:
+            if json.loads(status.read_text())["step"] >= 5:
+                break
+        except (OSError, ValueError):
+            pass
+        time.sleep(0.05)
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 130 and "interrupted" in err

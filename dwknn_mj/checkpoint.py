@@ -102,6 +102,7 @@ def inprogress_dir(out: str | Path) -> Path:
 
 
 _FINGERPRINT: str | None = None
+_VERSIONS: dict[str, str] = {}
 
 
 def code_fingerprint() -> str:
@@ -128,12 +129,14 @@ def code_fingerprint() -> str:
 
 def versions() -> dict[str, str]:
     """What a checkpoint must match to be continued."""
-    import mujoco
+    if not _VERSIONS:
+        import mujoco
 
-    from . import __version__
+        from . import __version__
 
-    return {"dwknn_mj": __version__, "code": code_fingerprint(), "mujoco": mujoco.__version__,
-            "numpy": np.__version__}
+        _VERSIONS.update({"dwknn_mj": __version__, "code": code_fingerprint(),
+                          "mujoco": mujoco.__version__, "numpy": np.__version__})
+    return dict(_VERSIONS)
 
 
 # -- files -----------------------------------------------------------------------------------
@@ -206,6 +209,7 @@ class Checkpointer:
 
     def probe(self, sim: Simulation) -> None:
         """Fail before the work starts if the controller's state cannot be saved."""
+        versions()  # imports and fingerprints once, before the clock of the first save
         try:
             pickle.dumps(controller_state(sim.controller), protocol=pickle.HIGHEST_PROTOCOL)
         except Exception as exc:
@@ -216,6 +220,9 @@ class Checkpointer:
 
     def save(self, sim: Simulation) -> None:
         """Write the checkpoint of ``sim`` at its current step boundary."""
+        # Held-back metrics are computed first: work the run does anyway, not the
+        # checkpoint's cost (state_dict would do it otherwise).
+        sim._flush_metrics()
         t0 = time.perf_counter()
         state = sim.state_dict()
         new_rows: dict[str, dict[str, Any]] = {}

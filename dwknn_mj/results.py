@@ -51,6 +51,15 @@ def check_output_dir(path: str | Path, overwrite: bool) -> Path:
     return p
 
 
+def recorded_steps(steps: int, every: int) -> np.ndarray:
+    """The steps a run with ``record_every = every`` keeps in trajectory.npz: 0, every,
+    2 every, ... and the last step ``steps`` (always)."""
+    kept = np.arange(0, steps + 1, every)
+    if kept[-1] != steps:
+        kept = np.append(kept, steps)
+    return kept
+
+
 def metrics_csv(series: dict[str, np.ndarray]) -> str:
     """The metrics table as CSV text, columns in the order given: integer columns as
     integers, the others at full float precision (repr), 'nan' where undefined."""

@@ -32,6 +32,7 @@ from .control import (
 from .control.registry import check_controller_class, check_requirements
 from .geometry import arena_boxes
 from .placement import random_poses
+from .results import recorded_steps
 from .sensing.rab import RabEmulator, step_rng
 
 PLACEMENT_STREAM = 0x504C_4143  # "PLAC"
@@ -86,15 +87,6 @@ class RowStore:
     def since(self, start: int) -> dict[str, np.ndarray]:
         """Rows ``start:rows`` of each array (views)."""
         return {k: v[start:self.rows] for k, v in self.arrays.items()}
-
-
-def recorded_steps(steps: int, every: int) -> np.ndarray:
-    """The steps a run with ``record_every = every`` keeps in trajectory.npz: 0, every,
-    2 every, ... and the last step ``steps`` (always)."""
-    kept = np.arange(0, steps + 1, every)
-    if kept[-1] != steps:
-        kept = np.append(kept, steps)
-    return kept
 
 
 @dataclass

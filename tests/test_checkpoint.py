@@ -374,3 +374,16 @@ def test_a_killed_sweep_resumes_its_unfinished_run_from_the_checkpoint(tmp_path)
     meta = json.loads((out / "runs" / "kinematic-n12-k3-seed0" / "config.json").read_text())
     assert meta["checkpoints"]["resumed_at_steps"][0] >= 600  # continued, not started over
     assert not [q for q in (out / "runs").iterdir() if q.name.startswith(".")]
+
+
+def test_figure2_of_a_thinned_run_draws_kept_steps_and_refuses_others(tmp_path, capsys):
+    out = tmp_path / "thin"
+    assert main(["run", "-n", "6", "-k", "2", "--steps", "25", "--record-every", "10",
+                 "--out", str(out), "--quiet"]) == 0
+    assert main(["figure2", str(out), "--out", str(tmp_path / "f"), "--steps-at", "0", "20",
+                 "25"]) == 0
+    assert (tmp_path / "f.png").stat().st_size > 0
+    capsys.readouterr()
+    assert main(["figure2", str(out), "--out", str(tmp_path / "g"), "--steps-at", "15"]) == 2
+    _one_line_error(capsys, "--steps-at 15")
+    assert not (tmp_path / "g.png").exists()

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import RunConfig
-from ..results import load_run
+from ..config import ConfigError, RunConfig
+from ..results import load_run, recorded_steps
 
 
 def draw_swarm(ax, cfg: RunConfig, pose: np.ndarray, links: np.ndarray | None,
@@ -54,11 +54,19 @@ def figure2(run_dirs: list[str | Path], out: str | Path,
                              squeeze=False)
     for row, run in enumerate(runs):
         cfg = RunConfig.from_dict(run["meta"]["config"])
+        kept = recorded_steps(cfg.steps, cfg.record_every)
         last = len(run["pose"]) - 1
         for col, t in enumerate(steps):
-            tt = min(t, last)
+            if cfg.record_every > 1:  # a thinned run: row of step t, if it was kept
+                if t not in kept:
+                    raise ConfigError(f"--steps-at {t}: run '{run_dirs[row]}' kept every "
+                                      f"{cfg.record_every}th step and the last ({cfg.steps}) "
+                                      "in trajectory.npz, not that one")
+                tt = int(np.searchsorted(kept, t))
+            else:
+                tt = min(t, last)
             label = (f"N={cfg.n} K={cfg.controller.k} {cfg.backend}, " if col == 0 else "") + \
-                f"t = {tt}"
+                f"t = {int(kept[tt])}"
             draw_swarm(axes[row, col], cfg, run["pose"][tt], run["links"][tt] if "links" in run else None,
                        label)
     fig.tight_layout()

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config import ConfigError, RunConfig
-from ..results import load_run
+from ..results import load_run, recorded_steps
 from .scene import SwarmRenderer
 
 FORMATS = (".mp4", ".gif")
@@ -81,11 +81,12 @@ def render_run(run_dir: str | Path, out: str | Path, fps: float = 20.0, every: i
     cfg = RunConfig.from_dict(run["meta"]["config"])
     r = SwarmRenderer(cfg, width, height, cameras or ["top"], show_rays=show_rays)
     writer = VideoWriter(out, fps)
+    kept = recorded_steps(cfg.steps, cfg.record_every)  # the step of each row
     try:
         for t in range(0, len(run["pose"]), every):
             links_t = run["links"][t] if "links" in run else None
             density_t = run["density"][t] if "density" in run else None
-            writer.add(r.frame(run["pose"][t], links_t, density_t, t,
+            writer.add(r.frame(run["pose"][t], links_t, density_t, int(kept[t]),
                                trails=trails, show_links=links))
     except BaseException:
         writer.abort()

@@ -286,6 +286,18 @@ def read_checkpoint(out: str | Path) -> dict[str, Any]:
     if diff:
         raise CheckpointError(f"{where} was written by another version: {', '.join(diff)}; "
                               "resume it with that version, or run again with --overwrite")
+    try:
+        _rebuild_rows(meta, folder, where)
+    except CheckpointError:
+        raise
+    except Exception as exc:  # a structure this code did not write
+        raise CheckpointError(f"{where} is damaged ({type(exc).__name__}: {exc})") from None
+    return meta
+
+
+def _rebuild_rows(meta: dict[str, Any], folder: Path, where: str) -> None:
+    """Replace the row-store references in ``meta['state']`` by stores filled from the
+    rows files, checking each file's checksum and that the rows join up."""
     rows: dict[str, list[dict[str, Any]]] = {}
     for c in meta["chunks"]:
         path = folder / c["file"]
@@ -307,7 +319,6 @@ def read_checkpoint(out: str | Path) -> dict[str, Any]:
                 raise CheckpointError(f"{where} is damaged: '{name}' has {store.rows} rows "
                                       f"of {value['rows']}")
             state[name] = store
-    return meta
 
 
 def unfinished(out: str | Path) -> dict[str, Any] | None:
@@ -374,6 +385,10 @@ def resume(out: str | Path, every: Interval | None = None, expect: RunConfig | N
     sim = Simulation(cfg)
     try:
         obs = sim.load_state_dict(meta["state"])
+    except (ValueError, KeyError, TypeError, AttributeError) as exc:
+        sim.close()
+        raise CheckpointError(f"{where} does not fit this run ({type(exc).__name__}: {exc})"
+                              ) from None
     except BaseException:
         sim.close()
         raise

@@ -221,9 +221,9 @@ def _run(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
         check_output_dir(out, args.overwrite)
         left = ckp.unfinished(out)
         if left is not None and not args.overwrite:
-            raise OutputError(f"--out '{out}' has an unfinished run (step {left['step']} of "
-                              f"{left['steps']}): continue it with 'dwknn run --resume {out}', "
-                              "or pass --overwrite to start over")
+            at = f" (step {left['step']} of {left['steps']})" if left["step"] is not None else ""
+            raise OutputError(f"--out '{out}' has an unfinished run{at}: continue it with "
+                              f"'dwknn run --resume {out}', or pass --overwrite to start over")
         if args.video:
             from .render.video import LiveVideo, check_video_path
 
@@ -262,7 +262,7 @@ def _run(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
         if video:
             video.abort()
         left = ckp.unfinished(out)
-        if left is not None and left["step"]:
+        if left is not None and left["step"] is not None:
             print(f"\ndwknn run: interrupted at step {left['step']} of {left['steps']}; "
                   f"continue with 'dwknn run --resume {out}'", file=sys.stderr)
         else:

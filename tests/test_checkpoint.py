@@ -284,6 +284,11 @@ def test_resume_refuses_missing_complete_damaged_and_foreign(tmp_path, capsys):
     assert main(["run", "--resume", str(out)]) == 2
     _one_line_error(capsys, "not a dwknn-mj checkpoint file")
 
+    hollow = {"format": ckp.FORMAT, "versions": ckp.versions()}  # checksum fine, no content
+    (folder / "checkpoint.pkl").write_bytes(ckp._frame(ckp.MAGIC, pickle.dumps(hollow)))
+    assert main(["run", "--resume", str(out)]) == 2
+    _one_line_error(capsys, "is damaged (KeyError")
+
     (folder / "checkpoint.pkl").write_bytes(good)
     rows = sorted(folder.glob("rows-*.pkl"))
     rows[0].write_bytes(rows[0].read_bytes()[:-10])

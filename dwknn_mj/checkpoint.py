@@ -140,23 +140,27 @@ def versions() -> dict[str, str]:
 
 
 # -- files -----------------------------------------------------------------------------------
-def _write_atomic(path: Path, data: bytes, sync: bool = True) -> None:
-    """Write to a temporary name and rename: a kill leaves the old file or the new one.
-    ``sync`` also flushes it to the disk first (survives a power cut; about 10 ms)."""
+def _write_atomic(path: Path, data: bytes | list[bytes], sync: bool = True) -> None:
+    """Write ``data`` (bytes, or pieces written in turn) to a temporary name and rename: a
+    kill leaves the old file or the new one. ``sync`` also flushes it to the disk first
+    (survives a power cut; about 10 ms)."""
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as f:
-        f.write(data)
+        for piece in [data] if isinstance(data, bytes) else data:
+            f.write(piece)
         if sync:
             f.flush()
             os.fsync(f.fileno())
     os.replace(tmp, path)
 
 
-def _frame(magic: bytes, payload: bytes) -> bytes:
-    return magic + hashlib.sha256(payload).hexdigest().encode() + b"\n" + payload
+def _frame(magic: bytes, payload: bytes) -> list[bytes]:
+    """The file's pieces: magic line, the payload's SHA-256 (hex) and a newline, payload."""
+    return [magic, hashlib.sha256(payload).hexdigest().encode() + b"\n", payload]
 
 
-def _unframe(path: Path, magic: bytes, where: str) -> bytes:
+def _unframe(path: Path, magic: bytes, where: str, expect: str | None = None) -> bytes:
+    """The payload of a framed file, checked against its own checksum (and ``expect``)."""
     try:
         data = path.read_bytes()
     except OSError as exc:
@@ -165,8 +169,9 @@ def _unframe(path: Path, magic: bytes, where: str) -> bytes:
     if not data.startswith(magic) or len(data) < head or data[head - 1:head] != b"\n":
         raise CheckpointError(f"{where}: {path.name} is not a dwknn-mj checkpoint file")
     payload = data[head:]
-    if hashlib.sha256(payload).hexdigest().encode() != data[len(magic):head - 1]:
-        raise CheckpointError(f"{where}: {path.name} is damaged (its checksum does not match)")
+    digest = hashlib.sha256(payload).hexdigest()
+    if digest.encode() != data[len(magic):head - 1] or (expect is not None and digest != expect):
+        raise CheckpointError(f"{where} is damaged: {path.name} does not match its checksum")
     return payload
 
 
@@ -236,9 +241,11 @@ class Checkpointer:
         chunks = list(self.chunks)
         if new_rows:
             chunk = f"rows-{len(chunks) + 1:06d}.pkl"
-            data = _frame(CHUNK_MAGIC, pickle.dumps(new_rows, protocol=pickle.HIGHEST_PROTOCOL))
-            _write_atomic(self.folder / chunk, data)
-            chunks.append({"file": chunk, "sha256": hashlib.sha256(data).hexdigest()})
+            pieces = _frame(CHUNK_MAGIC, pickle.dumps(new_rows, protocol=pickle.HIGHEST_PROTOCOL))
+            _write_atomic(self.folder / chunk, pieces)
+            # The checkpoint names each rows file by its payload's checksum: an older or
+            # newer file under the same name is refused too.
+            chunks.append({"file": chunk, "sha256": pieces[1][:-1].decode()})
         step = sim.step_index
         meta = {"format": FORMAT, "versions": versions(), "config": self.cfg.to_dict(),
                 "options": self.options, "step": step, "steps": self.cfg.steps,
@@ -303,9 +310,8 @@ def _rebuild_rows(meta: dict[str, Any], folder: Path, where: str) -> None:
         path = folder / c["file"]
         if not path.is_file():
             raise CheckpointError(f"{where} is damaged: {c['file']} is missing")
-        if hashlib.sha256(path.read_bytes()).hexdigest() != c["sha256"]:
-            raise CheckpointError(f"{where} is damaged: {c['file']} does not match its checksum")
-        for name, part in pickle.loads(_unframe(path, CHUNK_MAGIC, where)).items():
+        payload = _unframe(path, CHUNK_MAGIC, where, c["sha256"])
+        for name, part in pickle.loads(payload).items():
             rows.setdefault(name, []).append(part)
     state = meta["state"]
     for name, value in list(state.items()):

@@ -279,13 +279,13 @@ def test_resume_refuses_missing_complete_damaged_and_foreign(tmp_path, capsys):
     damaged[-100] ^= 0xFF
     (folder / "checkpoint.pkl").write_bytes(bytes(damaged))
     assert main(["run", "--resume", str(out)]) == 2
-    _one_line_error(capsys, "checkpoint.pkl is damaged")
+    _one_line_error(capsys, "checkpoint.pkl does not match its checksum")
     (folder / "checkpoint.pkl").write_bytes(good[:50])
     assert main(["run", "--resume", str(out)]) == 2
     _one_line_error(capsys, "not a dwknn-mj checkpoint file")
 
     hollow = {"format": ckp.FORMAT, "versions": ckp.versions()}  # checksum fine, no content
-    (folder / "checkpoint.pkl").write_bytes(ckp._frame(ckp.MAGIC, pickle.dumps(hollow)))
+    (folder / "checkpoint.pkl").write_bytes(b"".join(ckp._frame(ckp.MAGIC, pickle.dumps(hollow))))
     assert main(["run", "--resume", str(out)]) == 2
     _one_line_error(capsys, "is damaged (KeyError")
 
@@ -302,7 +302,7 @@ def test_resume_refuses_missing_complete_damaged_and_foreign(tmp_path, capsys):
     f2 = ckp.inprogress_dir(other) / "checkpoint.pkl"
     meta = pickle.loads(ckp._unframe(f2, ckp.MAGIC, "test"))
     meta["versions"]["mujoco"] = "0.0.1"
-    f2.write_bytes(ckp._frame(ckp.MAGIC, pickle.dumps(meta)))
+    f2.write_bytes(b"".join(ckp._frame(ckp.MAGIC, pickle.dumps(meta))))
     assert main(["run", "--resume", str(other)]) == 2
     _one_line_error(capsys, "written by another version: mujoco 0.0.1")
     # --overwrite starts over and the result is whole.

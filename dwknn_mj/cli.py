@@ -1,4 +1,4 @@
-"""The ``dwknn`` command: model | run | render | figure2 | sweep | plot | compare | bench.
+"""The ``dwknn`` command: model | run | render | figure2 | sweep | plot | validate | compare | bench.
 
 Bad input (an unknown option, a parameter out of range, an output folder in the way)
 prints one message naming the problem and exits with code 2 before anything is written.
@@ -24,6 +24,7 @@ from .config import (
     parse_set,
     validate,
 )
+from .reference import REFERENCES
 
 EXIT_BAD_INPUT = 2
 EXIT_PHYSICS = 3
@@ -233,7 +234,15 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 def cmd_plot(args: argparse.Namespace) -> int:
     from .analysis import plot_sweep
 
-    for p in plot_sweep(args.sweep_dir, args.out):
+    for p in plot_sweep(args.sweep_dir, args.out, reference=args.reference, at=args.at):
+        print(f"wrote {p}")
+    return 0
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from .analysis import validate_sweep
+
+    for p in validate_sweep(args.sweep_dir, args.reference, at=args.at, out=args.out):
         print(f"wrote {p}")
     return 0
 
@@ -241,7 +250,10 @@ def cmd_plot(args: argparse.Namespace) -> int:
 def cmd_compare(args: argparse.Namespace) -> int:
     from .analysis import compare
 
-    for p in compare(args.sweep_dir, args.out, what=args.what):
+    def warn(line: str) -> None:
+        print(f"dwknn compare: warning: {line}", file=sys.stderr)
+
+    for p in compare(args.sweep_dir, args.out, what=args.what, baseline=args.baseline, warn=warn):
         print(f"wrote {p}")
     return 0
 
@@ -310,11 +322,30 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plot", help="Figure 3, Figure 2 and summary tables of a sweep")
     p.add_argument("sweep_dir")
     p.add_argument("--out", metavar="DIR", help="default SWEEP_DIR/plots")
+    p.add_argument("--reference", choices=REFERENCES,
+                   help="also draw the reference band into Figure 3 and write the validation report")
+    p.add_argument("--at", type=int, nargs="+", metavar="STEP",
+                   help="control steps of the summary tables (default 400 1200 2000, or 1/5, 3/5 "
+                   "and the end of shorter runs)")
     p.set_defaults(func=cmd_plot)
 
-    p = sub.add_parser("compare", help="kinematic vs dynamic, or DW-KNN vs KNN, of a sweep")
+    p = sub.add_parser("validate", help="where each backend's median falls against the ARGoS "
+                       "quartiles")
     p.add_argument("sweep_dir")
-    p.add_argument("--what", choices=("backend", "selection"), default="backend")
+    p.add_argument("--reference", choices=REFERENCES, default="argos")
+    p.add_argument("--at", type=int, nargs="+", metavar="STEP",
+                   help="control steps, multiples of 10 (default 400 1200 2000)")
+    p.add_argument("--out", metavar="DIR", help="default SWEEP_DIR/plots")
+    p.set_defaults(func=cmd_validate)
+
+    p = sub.add_parser("compare", help="paired differences along one grid key (backend, "
+                       "controller, or any other), paired by seed")
+    p.add_argument("sweep_dir")
+    p.add_argument("--what", default="backend", metavar="KEY",
+                   help="backend, controller, or any key the grid varies (default backend)")
+    p.add_argument("--baseline", metavar="VALUE",
+                   help="the value the others are compared with (default: kinematic, DW-KNN, "
+                   "else the lowest)")
     p.add_argument("--out", metavar="DIR", help="default SWEEP_DIR/compare-<what>")
     p.set_defaults(func=cmd_compare)
 

@@ -104,6 +104,7 @@ def test_plots_and_reports_match_the_run_files(tmp_path, grid):
     compare(out, what="selection")
     rows = list(csv.DictReader(open(out / "compare-selection" / "comparison.csv")))
     row = next(r for r in rows if r["k"] == "3" and r["metric"] == "amde")
+    assert (row["what"], row["baseline"], row["value"]) == ("selection", "dwknn", "knn")
 
     def last_amde(sel, seed):
         f = out / "runs" / f"kinematic-n12-k3-seed{seed}-selection={sel}" / "metrics.csv"
@@ -111,13 +112,15 @@ def test_plots_and_reports_match_the_run_files(tmp_path, grid):
 
     diff = np.array([last_amde("knn", s) - last_amde("dwknn", s) for s in range(3)])
     assert float(row["mean_diff"]) == pytest.approx(diff.mean(), abs=1e-12)
-    assert float(row["median_dwknn"]) == pytest.approx(np.median([last_amde("dwknn", s)
-                                                                  for s in range(3)]))
+    assert float(row["baseline_median"]) == pytest.approx(np.median([last_amde("dwknn", s)
+                                                                     for s in range(3)]))
     assert float(row["ci_low"]) <= diff.mean() <= float(row["ci_high"])
+    # 120-step runs: the table reports steps 24, 72, 120 (1/5, 3/5, end), never step 2000.
     summary = list(csv.DictReader(open(out / "plots" / "summary.csv")))
-    s = next(r for r in summary if r["k"] == "3" and r["selection"] == "dwknn")
-    assert float(s["amde_t2000_median"]) == pytest.approx(np.median([last_amde("dwknn", x)
-                                                                    for x in range(3)]))
+    s = next(r for r in summary if r["k"] == "3" and r["controller"] == "dwknn")
+    assert "amde_step2000_median" not in s
+    assert float(s["amde_step120_median"]) == pytest.approx(np.median([last_amde("dwknn", x)
+                                                                      for x in range(3)]))
 
 
 def test_a_different_grid_in_the_same_folder_is_refused(tmp_path, grid):

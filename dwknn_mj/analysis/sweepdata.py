@@ -1,0 +1,207 @@
+"""A sweep read back generically: whatever grid keys its manifest has, whatever metric
+columns its runs wrote, and the time points a report may use.
+
+Every run becomes a dict ``{"id", "dir", "params", "grid", "metrics", "health", "wall_s",
+"config"}``. ``grid`` holds the run's value of each grid key, named as the grid file
+names it (``k``, ``selection``, ``dynamic.floor_friction``, ...); ``params`` holds those
+plus ``backend``, ``n``, ``k``, ``seed``, ``steps``, ``dt`` and ``controller`` (the
+controller's name) for every run, whether or not the grid varied them. ``metrics`` maps
+each column of ``metrics.csv`` to its (S+1,) array.
+
+Time is counted in control steps everywhere in the analysis (step t is t * dt seconds
+into the run); :func:`step_axis_label` and :func:`step_label` are the one wording.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..config import ConfigError, RunConfig, _field_index
+from ..results import run_status
+from ..sweep import MANIFEST
+
+PAPER_STEPS = (400, 1200, 2000)  # the times of the paper's tables, in control steps
+LABELS = {"fw": "F_w", "fag": "F_ag", "amde": "AMDE [m]", "clusters": "clusters",
+          "largest_cluster": "largest cluster [fraction of N]", "dispersion": "dispersion [m]"}
+CONTROLLER_NAMES = {"dwknn": "DW-KNN", "knn": "KNN", "gauci": "Gauci"}
+
+
+def metric_label(column: str) -> str:
+    """How a metrics.csv column is written on axes and in tables."""
+    return LABELS.get(column, column)
+
+
+def controller_label(name: str) -> str:
+    """A controller's name as written in prose (one spelling: DW-KNN)."""
+    return CONTROLLER_NAMES.get(str(name), str(name))
+
+
+def backend_order(backend: str) -> tuple[int, str]:
+    """Sort key putting the kinematic backend first, then dynamic, then any other."""
+    order = ("kinematic", "dynamic")
+    return (order.index(backend) if backend in order else len(order), str(backend))
+
+
+def step_axis_label(dt: float) -> str:
+    """The time axis of every figure: control steps, with their length."""
+    return f"time [control steps of {dt:g} s]"
+
+
+def step_label(step: int, dt: float) -> str:
+    """A time point in tables and reports: 'step 400 (40 s)'."""
+    return f"step {int(step)} ({int(step) * dt:g} s)"
+
+
+def canonical_key(name: str) -> str:
+    """The dotted parameter a grid key or ``--what`` name refers to ('k' -> 'controller.k',
+    'n' -> 'n'); unknown names are returned unchanged."""
+    cfg = RunConfig()
+    index = _field_index(cfg)
+    if name not in index:
+        return name
+    owner, attr = index[name]
+    for section in ("controller", "rab", "arena", "dynamic"):
+        if owner is getattr(cfg, section):
+            return f"{section}.{attr}"
+    return attr
+
+
+def controller_name(config: dict[str, Any]) -> str:
+    """The controller a run used: ``controller.name`` where the config has it, else the
+    neighbour selection of the DW-KNN family."""
+    c = config.get("controller", {})
+    return str(c.get("name", c.get("selection", "dwknn")))
+
+
+def _read_metrics(path: Path) -> dict[str, np.ndarray]:
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    return {name: np.array([float(r[k]) for r in rows[1:]]) for k, name in enumerate(rows[0])}
+
+
+def load_sweep(sweep_dir: str | Path) -> list[dict]:
+    """Every complete run of a sweep (see the module docstring for the fields)."""
+    sweep_dir = Path(sweep_dir)
+    mpath = sweep_dir / MANIFEST
+    if not mpath.is_file():
+        raise FileNotFoundError(f"'{sweep_dir}' is not a sweep folder (no {MANIFEST})")
+    manifest = json.loads(mpath.read_text())
+    grid_keys = list(manifest.get("grid", {}))
+    out = []
+    for rid, entry in sorted(manifest["runs"].items()):
+        rdir = sweep_dir / "runs" / rid
+        if run_status(rdir) != "complete":
+            continue
+        meta = json.loads((rdir / "config.json").read_text())
+        c = meta["config"]
+        overrides = entry.get("overrides", {})
+        grid = {key: overrides[key] for key in grid_keys if key in overrides}
+        params = dict(grid)
+        fixed = {"backend": c["backend"], "n": c["n"], "k": c.get("controller", {}).get("k"),
+                 "seed": c["seed"], "steps": c["steps"], "dt": c.get("dt", 0.1),
+                 "controller": controller_name(c)}
+        for key, value in fixed.items():
+            params.setdefault(key, value)
+        out.append({"id": rid, "dir": rdir, "params": params, "grid": grid,
+                    "metrics": _read_metrics(rdir / "metrics.csv"), "config": c,
+                    "health": meta.get("health", {}), "wall_s": meta.get("wall_time_s")})
+    if not out:
+        raise FileNotFoundError(f"sweep '{sweep_dir}' has no complete runs yet")
+    return out
+
+
+def grid_keys(runs: list[dict]) -> list[str]:
+    """The grid keys of a sweep's runs, in the grid file's order."""
+    keys: list[str] = []
+    for r in runs:
+        for key in r["grid"]:
+            if key not in keys:
+                keys.append(key)
+    return keys
+
+
+def metric_columns(runs: list[dict]) -> list[str]:
+    """The metric columns every run wrote (all but ``step``), in file order."""
+    first = [c for c in runs[0]["metrics"] if c != "step"]
+    return [c for c in first if all(c in r["metrics"] for r in runs)]
+
+
+def last_step(runs: list[dict]) -> int:
+    """The last step that every run has (the shortest run's length)."""
+    return min(len(r["metrics"]["step"]) for r in runs) - 1
+
+
+def resolve_steps(runs: list[dict], at: list[int] | tuple[int, ...] | None = None
+                  ) -> tuple[int, ...]:
+    """The time points of a report: ``at`` if every run has them, else ConfigError; by
+    default the paper's 400, 1200, 2000 when the runs are that long, otherwise 1/5, 3/5
+    and the end of the shortest run (the same fractions of its length)."""
+    end = last_step(runs)
+    if at is None:
+        if end >= PAPER_STEPS[-1]:
+            return PAPER_STEPS
+        return tuple(sorted({max(round(end * f), 0) for f in (0.2, 0.6, 1.0)}))
+    bad = [int(t) for t in at if not 0 <= int(t) <= end]
+    if bad:
+        raise ConfigError(f"step {bad[0]} is not in these runs; allowed: steps 0..{end} "
+                          f"(the shortest run has {end} steps)")
+    return tuple(int(t) for t in at)
+
+
+def band(curves: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Median, 25th and 75th percentile over runs (NaN-aware), per step, over the steps
+    that every curve has."""
+    length = min(len(c) for c in curves)
+    a = np.vstack([np.asarray(c[:length], dtype=float) for c in curves])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN steps (F_w at step 0)
+        return (np.nanmedian(a, axis=0), np.nanpercentile(a, 25, axis=0),
+                np.nanpercentile(a, 75, axis=0))
+
+
+def group_runs(runs: list[dict], keys: list[str]) -> dict[tuple, list[dict]]:
+    """Runs grouped by their values of ``keys`` (sorted, values compared as text where
+    types differ)."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in runs:
+        groups.setdefault(tuple(hashable(r["params"].get(k)) for k in keys), []).append(r)
+    return dict(sorted(groups.items(), key=lambda kv: tuple(_sortable(v) for v in kv[0])))
+
+
+def hashable(v: Any) -> Any:
+    """A parameter value usable as a dict key (lists, e.g. obstacles, as JSON text)."""
+    return json.dumps(v) if isinstance(v, (list, dict)) else v
+
+
+def safe_name(text: str) -> str:
+    """``text`` with every character a file name should not hold replaced by '_'."""
+    return "".join(ch if ch.isalnum() or ch in "=-_." else "_" for ch in str(text))
+
+
+def slug(parts: dict[str, Any]) -> str:
+    """'k=3-n=50' style file-name part from key/value pairs; safe on any file system."""
+    return safe_name("-".join(f"{k}={v}" for k, v in parts.items()) or "all")
+
+
+def _sortable(v: Any) -> tuple:
+    if isinstance(v, bool) or v is None:
+        return (0, str(v))
+    if isinstance(v, (int, float)):
+        return (1, float(v), "")
+    return (2, 0.0, json.dumps(v) if not isinstance(v, str) else v)
+
+
+def plt():
+    """matplotlib.pyplot on the Agg backend (no display needed)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as pyplot
+
+    return pyplot

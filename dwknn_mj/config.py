@@ -93,6 +93,10 @@ class DynamicParams:
     timestep: float = 0.01  # s, physics step; the control step must be a whole multiple
     proximity: str = "raycast"  # "raycast" (MuJoCo rays, broadphase-culled) or "rangefinder"
     tilt_limit_deg: float = 45.0  # a robot tilted more than this has tipped over
+    # Physical conditions (dwknn_mj/physical.py); the defaults are the model files' values.
+    floor_friction: float = 1.0  # sliding friction of the tyre-floor contact
+    torque_limit: float = 0.06  # N m, each wheel servo's torque limit
+    payload_mass: float = 0.0  # kg added to each robot, on its top plate
 
 
 @dataclass
@@ -240,6 +244,11 @@ def _check(ok: bool, name: str, value: Any, allowed: str) -> None:
         raise ConfigError(f"parameter '{name}' = {value!r} is not allowed; allowed: {allowed}")
 
 
+def _number(value: object) -> bool:
+    """A finite int or float (not a bool)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
 def _finite_pos(name: str, value: float) -> None:
     _check(isinstance(value, (int, float)) and math.isfinite(value) and value > 0, name, value,
            "a finite number > 0")
@@ -306,6 +315,13 @@ def validate(cfg: RunConfig) -> RunConfig:
     _check(d.proximity in ("raycast", "rangefinder"), "proximity", d.proximity,
            "'raycast' or 'rangefinder'")
     _check(0 < d.tilt_limit_deg < 90, "tilt_limit_deg", d.tilt_limit_deg, "0 < value < 90")
+    # Below about 0.05 MuJoCo's pyramidal friction cones become ill-conditioned.
+    _check(_number(d.floor_friction) and 0.05 <= d.floor_friction <= 5.0, "floor_friction",
+           d.floor_friction, "a friction coefficient in [0.05, 5]")
+    _check(_number(d.torque_limit) and 0 < d.torque_limit <= 10.0, "torque_limit",
+           d.torque_limit, "a torque in (0, 10] N m")
+    _check(_number(d.payload_mass) and 0 <= d.payload_mass <= 20.0, "payload_mass",
+           d.payload_mass, "a mass in [0, 20] kg")
     return cfg
 
 

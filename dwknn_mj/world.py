@@ -15,6 +15,7 @@ import numpy as np
 
 from .config import RunConfig
 from .geometry import WALL_HEIGHT, arena_boxes
+from .physical import apply_physical_conditions
 
 
 def models_dir() -> Path:
@@ -78,6 +79,7 @@ def build_spec(cfg: RunConfig, poses: np.ndarray) -> mujoco.MjSpec:
             frame = group.worldbody.add_frame(pos=[x, y, 0.0], quat=yaw_quat(yaw))
             frame.attach_body(body, robot_prefix(i)[len(GROUP_PREFIX):], "")
         spec.attach(group, frame=spec.worldbody.add_frame(), prefix=GROUP_PREFIX)
+    apply_physical_conditions(spec, cfg.dynamic)  # friction, torque limit, payload
     return spec
 
 

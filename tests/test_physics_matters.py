@@ -1,0 +1,45 @@
+"""The physics-matters study driver on a tiny grid: sweeps, comparisons, figure, table."""
+
+import csv
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_tiny_study_writes_figure_table_and_divergence(tmp_path):
+    out = tmp_path / "pm"
+    cmd = [sys.executable, str(ROOT / "experiments" / "physics_matters.py"), "--quick",
+           "--seeds", "2", "--steps", "20", "--only", "floor_friction", "gauci",
+           "--workers", "1", "--out", str(out)]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])}  # this checkout's package
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
+    assert p.returncode == 0, p.stderr
+    for name in ("physics_matters.png", "physics_matters.pdf", "physics_matters.md",
+                 "physics_matters.csv", "divergence.png"):
+        assert (out / name).is_file(), name
+    assert (out / "baseline" / "grid.toml").read_text().startswith("[base]\nn = 50\nk = 3\n")
+    rows = list(csv.DictReader(open(out / "physics_matters.csv")))
+    fw = {r["value"]: r for r in rows if r["condition"] == "floor_friction" and r["metric"] == "fw"}
+    assert set(fw) == {"1.0", "0.05"}  # the paper's value (baseline sweep) and the extreme
+    # The table's gap is the paired difference of the runs' last rows.
+    def last_fw(backend, seed, extra):
+        f = out / ("floor_friction" if extra else "baseline") / "runs" / \
+            f"{backend}-n50-k3-seed{seed}{extra}" / "metrics.csv"
+        return float(list(csv.DictReader(open(f)))[-1]["fw"])
+
+    diff = [last_fw("dynamic", s, "-floor_friction=0.05") - last_fw("kinematic", s,
+                                                                   "-floor_friction=0.05")
+            for s in range(2)]
+    assert float(fw["0.05"]["mean_gap"]) == pytest.approx(np.mean(diff), abs=1e-12)
+    assert float(fw["0.05"]["slip_mean_pct"]) > float(fw["1.0"]["slip_mean_pct"])
+    # Gauci: run where the install has it, otherwise skipped with a message that says why.
+    if not any(r["condition"] == "gauci" for r in rows):
+        assert "skipping condition 'gauci'" in p.stderr
+    assert "wall time" in p.stdout

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from dwknn_mj.config import ControllerParams, RobotParams
-from dwknn_mj.control import DWKNNController, Observation
+from dwknn_mj.config import RobotParams
+from dwknn_mj.control import DWKNNController, DWKNNParams, Observation
 from dwknn_mj.control.links import link_vector, repulsion_vector
 from dwknn_mj.control.motion import wheel_speeds
 from dwknn_mj.control.selection import dwknn_weights, select_k
@@ -119,7 +119,7 @@ def _messages(sender, ranges, bearings, rho, speed):
 
 
 def test_controller_step_zero_senses_only_then_acts():
-    c = DWKNNController(ControllerParams(k=1), RobotParams(), 0.1)
+    c = DWKNNController(DWKNNParams(k=1), RobotParams(), 0.1)
     c.reset(2)
     msgs = _messages([[1], [0]], [[0.6], [0.6]], [[0.0], [math.pi]], [[0, 0]], [[0, 0]])
     prox = np.full((2, 24), np.inf)
@@ -133,7 +133,7 @@ def test_controller_step_zero_senses_only_then_acts():
 
 
 def test_range_rate_mode_uses_measured_rate():
-    p = ControllerParams(k=1, v_mode="range_rate")
+    p = DWKNNParams(k=1, v_mode="range_rate")
     c = DWKNNController(p, RobotParams(), 0.1)
     c.reset(2)
     rates = []
@@ -141,3 +141,21 @@ def test_range_rate_mode_uses_measured_rate():
         m = _messages([[1], [-1]], [[d], [0.0]], [[0.0], [0.0]], [[0, 0]], [[0, 0]])
         rates.append(c.relative_speed(m.range, m.sender, np.zeros((2, 1)))[0, 0])
     assert rates == pytest.approx([0.0, 0.2, 0.3])
+
+
+def test_compiled_selection_and_density_match_their_numpy_references():
+    from dwknn_mj.control.selection import select_k_reference
+    from dwknn_mj.control.sph import sph_density_reference
+
+    rng = np.random.default_rng(3)
+    for trial in range(50):
+        n, m, k = rng.integers(1, 12), rng.integers(0, 15), rng.integers(1, 6)
+        sender = rng.integers(-1, 30, (n, m)).astype(np.int64)
+        # Coarse values so that ties in weight and range really occur.
+        w = rng.integers(0, 4, (n, m)).astype(float)
+        d = rng.integers(0, 3, (n, m)).astype(float) * 0.5
+        assert np.array_equal(select_k(w, d, sender, int(k)),
+                              select_k_reference(w, d, sender, int(k))), trial
+        r = rng.uniform(0, 2, (n, m))
+        assert np.allclose(sph_density(r, sender >= 0, 0.75),
+                           sph_density_reference(r, sender >= 0, 0.75), atol=1e-12)

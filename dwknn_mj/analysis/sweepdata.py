@@ -66,6 +66,9 @@ def canonical_key(name: str) -> str:
     if name not in index:
         return name
     owner, attr = index[name]
+    params = getattr(cfg.controller, "params", None)  # the controller's own parameters
+    if params is not None and owner is params:
+        return f"controller.{attr}"
     for section in ("controller", "rab", "arena", "dynamic"):
         if owner is getattr(cfg, section):
             return f"{section}.{attr}"

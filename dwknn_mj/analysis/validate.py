@@ -45,7 +45,8 @@ def paper_parameter_runs(runs: list[dict]) -> tuple[list[dict], dict[str, int]]:
         diff = sorted(k for k in cfg.keys() & default.keys()
                       if k not in FREE_KEYS and not k.startswith(FREE_PREFIXES)
                       and cfg[k] != default[k])
-        if r["params"]["controller"] != "dwknn" and "controller.selection" not in diff:
+        named = {"controller.name", "controller.selection"} & set(diff)
+        if r["params"]["controller"] != "dwknn" and not named:
             diff.append(f"controller={r['params']['controller']}")
         if diff:
             reason = ", ".join(k if "=" in k else f"{k}={cfg[k]}" for k in diff)

@@ -7,6 +7,10 @@
                     floor alone could only ever raise it; both the floor and every wheel
                     get the value, and the wheel-floor pair then has exactly it. Casters
                     and bumpers stay frictionless (condim 1), as in the model.
+                    Note: how the robot's weight splits between wheels and casters (a
+                    statically indeterminate support) depends on mu in MuJoCo's
+                    pyramidal-cone solution: per wheel 2.39 N at mu = 1, 5.78 N at 0.5,
+                    7.76 N at 0.1, so traction is not proportional to mu.
 ``torque_limit``    the wheel servos' force range, +-limit N m.
 ``payload_mass``    a payload on each robot's top plate: a cylinder of radius 0.035 m and
                     height 0.02 m, with no collision (it sits above every ray and bumper),

@@ -21,10 +21,16 @@ Then the driver draws, into OUT:
 
 Conditions and values (from harmless to clearly broken; numbers from this model):
 
-floor_friction  1.0 (model), 0.5, 0.25, 0.1, 0.05. At 1.0 the tyres carry more force than
-                the 0.06 N m servo can give; a spin-up from rest to 0.3 m/s slips by about
-                30 % at 0.1 and the wheels spin at 0.05 (tests/test_physical.py), the
-                validated lower bound (pyramidal cones degrade below it).
+floor_friction  1.0 (model), 0.5, 0.25, 0.1, 0.05 (the validated lower bound; pyramidal
+                cones degrade below it). Traction is mu times the wheels' load, and in this
+                model the load the wheels carry (the casters take the rest) itself depends
+                on mu, an artefact of how MuJoCo shares the weight of a statically
+                indeterminate body among pyramidal-cone contacts: per wheel 2.39 N at 1.0,
+                5.78 N at 0.5, 7.29 N at 0.25, 7.76 N at 0.1 (measured at rest). The
+                tyre-floor force limit is then 2.39, 2.89, 1.82, 0.78 and 0.39 N, against
+                the 2.06 N the 0.06 N m servo can push: harmless down to 0.5, marginal at
+                0.25, slipping at 0.1 (a spin-up from rest to 0.3 m/s slips by about 30 %)
+                and spinning at 0.05 (tests/test_physical.py).
 torque_limit    0.06 (model), 0.03, 0.015, 0.0075, 0.004 N m. A saturated servo accelerates
                 the robot at about 17 tau m/s^2: 0.1 m/s is reached within one 0.1 s control
                 step at 0.06 N m, in 4 steps at 0.015 and 15 steps at 0.004, while the

@@ -83,7 +83,8 @@ CONDITIONS: dict[str, tuple[str | None, list, object, str, bool]] = {
     "speed": ("v_max", [0.2, 0.3, 0.5], 0.1, "v_max [m/s]", False),
     "gauci": (None, [], None, "controller", False),
 }
-EXTRA_BASE = {"gauci": {"controller.name": "gauci"}}
+# Base overrides a condition replaces: Gauci runs at its own defaults (K is DW-KNN's).
+CONDITION_BASE = {"gauci": {"controller.name": "gauci", "n": 50}}
 
 
 def toml_value(v: object) -> str:
@@ -115,7 +116,8 @@ def plan(seeds: int, steps: int, quick: bool, only: list[str] | None) -> dict[st
         if only and name not in only:
             continue
         values = values[-1:] if quick else values
-        cbase = {**base, **EXTRA_BASE.get(name, {})}
+        cbase = ({**CONDITION_BASE[name], "steps": steps} if name in CONDITION_BASE
+                 else dict(base))
         why = check_available({**cbase, **({key: values[0]} if key else {})})
         if why:
             print(f"physics_matters: skipping condition '{name}': not available in this install "

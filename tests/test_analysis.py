@@ -2,6 +2,7 @@
 trajectory divergence, and the validation against the shipped ARGoS reference."""
 
 import csv
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -197,3 +198,22 @@ def test_plot_with_reference_writes_figure_and_report(paper_sweep):
     names = {p.name for p in plot_sweep(paper_sweep, out, reference="argos", at=[10, 30])}
     assert {"figure3_argos_n50.png", "validation.md", "validation.csv", "summary.md"} <= names
     assert "step 30 (3 s)" in (out / "summary.md").read_text()
+
+
+def test_a_controller_without_links_is_read_generically(tmp_path):
+    # A plug-in controller that records no links: metrics.csv holds only step and F_ag.
+    walker = Path(__file__).resolve().parents[1] / "experiments" / "random_walk.py"
+    (tmp_path / "g.toml").write_text(
+        f'[base]\nsteps = 20\nn = 10\ncontroller = "{walker}:RandomWalk"\n'
+        '[grid]\nbackend = ["kinematic", "dynamic"]\nseeds = 2\n')
+    sweep = tmp_path / "s"
+    assert run_sweep(tmp_path / "g.toml", sweep, workers=1, quiet=True) == 0
+    names = {p.name for p in plot_sweep(sweep)}
+    assert names == {"figure3_kinematic_n10_RandomWalk.png", "figure3_dynamic_n10_RandomWalk.png",
+                     "summary.csv", "summary.md"}  # no Figure 2: there are no links to draw
+    header = next(csv.reader(open(sweep / "plots" / "summary.csv")))
+    assert header[:4] == ["backend", "n", "controller", "runs"] and "fag_step20_median" in header
+    recs = rows(compare(sweep)[1])
+    assert {r["metric"] for r in recs} == {"fag"}
+    with pytest.raises(FileNotFoundError, match="no complete DW-KNN runs"):
+        validate_sweep(sweep, at=[10])

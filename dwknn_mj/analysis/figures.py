@@ -25,6 +25,7 @@ from .sweepdata import (
     metric_label,
     plt,
     resolve_steps,
+    safe_name,
     slug,
     step_axis_label,
 )
@@ -51,7 +52,7 @@ def figure3_panel(runs: list[dict], title: str):
         for (k,), rs in by_k.items():
             med, lo, hi = band([r["metrics"][m] for r in rs])
             t = np.arange(len(med))
-            ax.plot(t, med, lw=1.3, label=f"K = {k} ({len(rs)} runs)")
+            ax.plot(t, med, lw=1.3, label=(f"K = {k} " if k is not None else "") + f"({len(rs)} runs)")
             ax.fill_between(t, lo, hi, alpha=0.25)
         ax.set_xlabel(step_axis_label(dt))
         ax.set_ylabel(metric_label(m))
@@ -74,7 +75,8 @@ def figure3(runs: list[dict], out_dir: Path) -> list[Path]:
         shown = "".join(f", {k} = {v}" for k, v in more.items())
         fig = figure3_panel(rs, f"{controller_label(ctrl)}, {backend} backend, N = {n}{shown}: "
                             "median and IQR over seeds")
-        name = f"figure3_{backend}_n{n}_{ctrl}" + (f"_{slug(more)}" if more else "")
+        name = safe_name(f"figure3_{backend}_n{n}_{str(ctrl).rsplit(':', 1)[-1]}") + \
+            (f"_{slug(more)}" if more else "")
         p = out_dir / f"{name}.png"
         fig.savefig(p, dpi=150)
         fig.savefig(p.with_suffix(".pdf"))
@@ -131,6 +133,11 @@ def figure3_reference(runs: list[dict], reference: str, out_dir: Path) -> list[P
     return paths
 
 
+def _has_links(run_dir: Path) -> bool:
+    with np.load(run_dir / "trajectory.npz") as z:  # lists the arrays, loads none
+        return "links" in z.files
+
+
 def plot_sweep(sweep_dir: str | Path, out: str | Path | None = None,
                reference: str | None = None, at: list[int] | None = None) -> list[Path]:
     """Figure 3 per group, Figure 2 (K = 3 or the first K, lowest seed, per backend), the
@@ -151,7 +158,10 @@ def plot_sweep(sweep_dir: str | Path, out: str | Path | None = None,
     if reference is not None:
         paths += figure3_reference(runs, reference, out_dir)
         paths += validate_sweep(sweep_dir, reference, at=at, out=out_dir)
-    for (backend,), rb in group_runs(runs, ["backend"]).items():
+    # Figure 2 is the paper's snapshot figure of links and densities: drawn for the runs
+    # that recorded links (the DW-KNN family).
+    with_links = [r for r in runs if _has_links(r["dir"])]
+    for (backend,), rb in group_runs(with_links, ["backend"]).items():
         pick = []
         for (_n,), cands in group_runs(rb, ["n"]).items():
             ks = sorted({r["params"]["k"] for r in cands})

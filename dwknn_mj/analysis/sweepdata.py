@@ -38,8 +38,10 @@ def metric_label(column: str) -> str:
 
 
 def controller_label(name: str) -> str:
-    """A controller's name as written in prose (one spelling: DW-KNN)."""
-    return CONTROLLER_NAMES.get(str(name), str(name))
+    """A controller's name as written in prose (one spelling: DW-KNN); a plug-in given as
+    ``path/file.py:Class`` or ``module:Class`` by its class."""
+    name = str(name)
+    return CONTROLLER_NAMES.get(name, name.rsplit(":", 1)[-1] if ":" in name else name)
 
 
 def backend_order(backend: str) -> tuple[int, str]:

@@ -32,7 +32,8 @@ def table_keys(runs: list[dict]) -> list[str]:
                                                             "controller.name"}
     extra = [k for k in grid_keys(runs) if k not in ("seed", "seeds")
              and canonical_key(k) not in fixed_canon]
-    return [*FIXED_KEYS, *extra]
+    fixed = [k for k in FIXED_KEYS if k != "k" or any(r["params"]["k"] is not None for r in runs)]
+    return [*fixed, *extra]
 
 
 def summary_table(runs: list[dict], out_dir: Path, at: list[int] | None = None) -> list[Path]:

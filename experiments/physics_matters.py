@@ -2,7 +2,7 @@
 
     python experiments/physics_matters.py [--seeds 25] [--steps 2000] [--workers W]
                                           [--out sweeps/physics-matters] [--quick]
-                                          [--only CONDITION ...]
+                                          [--only CONDITION ...] [--plan]
 
 Each condition the kinematic model ignores is varied alone from the paper's defaults
 (N = 50, K = 3, DW-KNN, Table I), on both backends with the same seeds, hence the same
@@ -48,10 +48,11 @@ gauci           the Gauci controller at its defaults (controller.name = "gauci")
 
 Metrics: F_w, F_ag, AMDE, the largest-cluster fraction and the dispersion, each where the
 runs' metrics.csv has the column (a metric missing is named and left out). ``--quick``
-runs 3 seeds of 300 steps and the extreme value of each condition, for a first look; the
-full study (25 seeds, 2000 steps, 1000 runs) costs about 2.3 core-hours on the project's
-machine (dynamic N = 50 about 10 s per run, N = 400 about 80 s), so about 70 min with 2
-workers. Rerunning the same command resumes: finished runs are kept.
+runs 3 seeds of 300 steps and the extreme value of each condition, for a first look;
+``--plan`` prints the sweeps and their run counts. The full study is about 1000 runs of
+2000 steps; from the README's benchmark table (dynamic 4.8 ms per step at N = 50, about
+40 ms at N = 400) that is an estimated 2.2 core-hours, about 70 min with 2 workers.
+Rerunning the same command resumes: finished runs are kept.
 """
 
 from __future__ import annotations
@@ -302,6 +303,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="3 seeds, 300 steps, extreme values only")
     ap.add_argument("--only", nargs="+", choices=list(CONDITIONS), metavar="CONDITION",
                     help=f"conditions to run (default all: {', '.join(CONDITIONS)})")
+    ap.add_argument("--plan", action="store_true", help="print the sweeps and run counts; run nothing")
     ap.add_argument("--out", default="sweeps/physics-matters")
     ap.add_argument("--workers", type=int, default=None)
     a = ap.parse_args(argv)
@@ -314,6 +316,14 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     try:
         sweeps = plan(seeds, steps, a.quick, a.only)
+        if a.plan:
+            total = 0
+            for name, (base, grid) in sweeps.items():
+                count = int(np.prod([len(v) if isinstance(v, list) else v for v in grid.values()]))
+                total += count
+                print(f"{name:15s} {count:5d} runs  base {base}  grid {grid}")
+            print(f"{'total':15s} {total:5d} runs of {steps} steps")
+            return 0
         rc = 0
         for name, (base, grid) in sweeps.items():
             folder = out / name

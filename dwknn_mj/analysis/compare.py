@@ -37,6 +37,7 @@ from .sweepdata import (
     load_sweep,
     metric_columns,
     metric_label,
+    output_dir,
     plt,
     safe_name,
     slug,
@@ -144,7 +145,7 @@ def compare(sweep_dir: str | Path, out: str | Path | None = None, what: str = "b
         raise FileNotFoundError(f"sweep '{sweep_dir}' has no runs paired by seed across '{key}'")
     metrics = metric_columns(runs)
     out_dir = Path(out) if out else Path(sweep_dir) / f"compare-{safe_name(what)}"
-    out_dir.mkdir(parents=True, exist_ok=True)
+    output_dir(out_dir)
     dt = runs[0]["params"]["dt"]
     is_backend = canonical_key(key) == "backend"
 

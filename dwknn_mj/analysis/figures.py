@@ -23,6 +23,7 @@ from .sweepdata import (
     load_sweep,
     metric_columns,
     metric_label,
+    output_dir,
     plt,
     resolve_steps,
     safe_name,
@@ -152,7 +153,7 @@ def plot_sweep(sweep_dir: str | Path, out: str | Path | None = None,
     if reference is not None:
         check_validation(runs, reference, at)
     out_dir = Path(out) if out else Path(sweep_dir) / "plots"
-    out_dir.mkdir(parents=True, exist_ok=True)
+    output_dir(out_dir)
     paths = figure3(runs, out_dir)
     paths += summary_table(runs, out_dir, list(steps))
     if reference is not None:

@@ -202,6 +202,19 @@ def _sortable(v: Any) -> tuple:
     return (2, 0.0, json.dumps(v) if not isinstance(v, str) else v)
 
 
+def output_dir(path: Path) -> Path:
+    """Create the output folder ``path``; ConfigError (one line) if something that is not
+    a folder is in the way or it cannot be created."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"--out '{path}' exists and is not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--out '{path}' cannot be created: {exc.strerror}") from exc
+    return path
+
+
 def plt():
     """matplotlib.pyplot on the Agg backend (no display needed)."""
     import matplotlib

@@ -25,6 +25,7 @@ from .sweepdata import (
     group_runs,
     load_sweep,
     metric_label,
+    output_dir,
     resolve_steps,
     step_label,
 )
@@ -93,13 +94,15 @@ def validate_sweep(sweep_dir: str | Path, reference: str = "argos",
     ref, runs, left, steps = check_validation(all_runs, reference, at)
     rows = validation_rows(runs, ref, steps)
     out_dir = Path(out) if out else Path(sweep_dir) / "plots"
-    out_dir.mkdir(parents=True, exist_ok=True)
+    output_dir(out_dir)
     p_csv, p_md = out_dir / "validation.csv", out_dir / "validation.md"
     with open(p_csv, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    p_md.write_text(validation_markdown(rows, reference, left, runs[0]["params"]["dt"], steps))
+    missing = sorted(set(ref) - {(r["params"]["n"], r["params"]["k"]) for r in runs})
+    p_md.write_text(validation_markdown(rows, reference, left, runs[0]["params"]["dt"], steps,
+                                        missing))
     return [p_md, p_csv]
 
 
@@ -136,7 +139,8 @@ def reference_steps(runs: list[dict], case: ReferenceCase, at) -> tuple[int, ...
 
 
 def validation_markdown(rows: list[dict], reference: str, left: dict[str, int], dt: float,
-                        steps: tuple[int, ...]) -> str:
+                        steps: tuple[int, ...], missing: list[tuple[int, int]] | None = None
+                        ) -> str:
     """The report: a summary of cells inside the reference IQR, then a table per backend."""
     ref_name = {"argos": "ARGoS"}.get(reference, reference)
     lines = [f"# Validation against {ref_name}", "",
@@ -148,6 +152,9 @@ def validation_markdown(rows: list[dict], reference: str, left: dict[str, int], 
     if left:
         lines += ["Left out (parameters differ from the paper's, which the reference used): " +
                   "; ".join(f"{c} run(s) with {why}" for why, c in left.items()) + ".", ""]
+    if missing:
+        lines += ["Reference cases this sweep did not run: "
+                  + ", ".join(f"N = {n} K = {k}" for n, k in missing) + ".", ""]
     lines += ["## Summary", "",
               "| backend | cells | inside IQR | below q25 | above q75 | " +
               " | ".join(f"{metric_label(m)} inside" for m in REFERENCE_METRICS) + " |",

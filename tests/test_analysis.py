@@ -180,7 +180,7 @@ def test_validation_places_each_median_against_the_argos_quartiles(paper_sweep, 
     inside = sum(r["position"] == "inside" for r in table)
     assert f"| kinematic | 12 | {inside} |" in text
     assert "Left out" in text and "controller.d0=0.25" in text
-    assert "step 30 (3 s)" in text
+    assert "step 30 (t = 3 s)" in text
 
 
 def test_figure3_reference_draws_the_band_under_both_backends(paper_sweep, backends_sweep):
@@ -197,7 +197,7 @@ def test_plot_with_reference_writes_figure_and_report(paper_sweep):
     assert not out.exists()  # refused before anything was written
     names = {p.name for p in plot_sweep(paper_sweep, out, reference="argos", at=[10, 30])}
     assert {"figure3_argos_n50.png", "validation.md", "validation.csv", "summary.md"} <= names
-    assert "step 30 (3 s)" in (out / "summary.md").read_text()
+    assert "step 30 (t = 3 s)" in (out / "summary.md").read_text()
 
 
 def test_a_controller_without_links_is_read_generically(tmp_path):

@@ -56,8 +56,8 @@ def step_axis_label(dt: float) -> str:
 
 
 def step_label(step: int, dt: float) -> str:
-    """A time point in tables and reports: 'step 400 (40 s)'."""
-    return f"step {int(step)} ({int(step) * dt:g} s)"
+    """A time point in tables and reports: 'step 400 (t = 40 s)', as Figure 2 titles it."""
+    return f"step {int(step)} (t = {int(step) * dt:g} s)"
 
 
 def canonical_key(name: str) -> str:

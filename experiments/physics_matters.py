@@ -38,8 +38,11 @@ torque_limit    0.06 (model), 0.03, 0.015, 0.0075, 0.004 N m. A saturated servo 
 payload_mass    0 (model), 0.8, 1.6, 4.0, 8.0 kg on each robot's top plate: 0.5x to 5x the
                 robot's 1.6 kg, slowing every acceleration (effective mass 4.0 to 12 kg) and
                 raising the centre of mass.
-crowding        N = 50 (paper), 100, 200, 400 in the same 10 m x 6 m arena: 0.8 to 6.7
-                robots per m^2, so the repulsion no longer keeps bodies apart.
+crowding        N = 50 (paper), 100, 200, 400, 800 in the same 10 m x 6 m arena: 0.8 to 13
+                robots per m^2 (bodies cover up to 30 % of the floor). A first look (one
+                seed, 300 steps at N = 400, 40 steps at N = 800) saw no body contact yet:
+                the 0.1 m proximity repulsion still keeps bodies apart; whether dense
+                aggregates press them together over 2000 steps is what this measures.
 speed           v_max = 0.1 m/s (paper), 0.2, 0.3, 0.5 (the fastest wheel then runs at
                 0.72 m/s, within the validated 1 m/s): commands change faster than the
                 servo follows and contacts happen at speed.
@@ -49,9 +52,12 @@ gauci           the Gauci controller at its defaults (controller.name = "gauci")
 Metrics: F_w, F_ag, AMDE, the largest-cluster fraction and the dispersion, each where the
 runs' metrics.csv has the column (a metric missing is named and left out). ``--quick``
 runs 3 seeds of 300 steps and the extreme value of each condition, for a first look;
-``--plan`` prints the sweeps and their run counts. The full study is about 1000 runs of
-2000 steps; from the README's benchmark table (dynamic 4.8 ms per step at N = 50, about
-40 ms at N = 400) that is an estimated 2.2 core-hours, about 70 min with 2 workers.
+``--plan`` prints the sweeps and their run counts. The full study is about 1050 runs of
+2000 steps. From the README's benchmark table (an idle machine: dynamic 4.8 ms per step
+at N = 50, about 40 ms at N = 400 and 100 ms at N = 800) that is an estimated 3.7
+core-hours, two fifths of it the N = 800 crowding case (``--only`` leaves it out); on a loaded
+machine it is several times more (measured during development with ~8 jobs sharing 2
+cores: 29 ms per step at N = 50, 260 ms at N = 400).
 Rerunning the same command resumes: finished runs are kept.
 """
 
@@ -59,6 +65,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import sys
 import time
 from pathlib import Path
@@ -67,7 +74,7 @@ import numpy as np
 
 from dwknn_mj.analysis import compare, load_sweep
 from dwknn_mj.config import ConfigError, RunConfig, apply_overrides, validate
-from dwknn_mj.sweep import run_sweep
+from dwknn_mj.sweep import MANIFEST, run_sweep
 
 BASE = {"n": 50, "k": 3}
 METRICS = ("fw", "fag", "amde", "largest_cluster", "dispersion")
@@ -80,7 +87,7 @@ CONDITIONS: dict[str, tuple[str | None, list, object, str, bool]] = {
     "torque_limit": ("torque_limit", [0.03, 0.015, 0.0075, 0.004], 0.06,
                      "wheel torque limit [N m]", True),
     "payload_mass": ("payload_mass", [0.8, 1.6, 4.0, 8.0], 0.0, "payload per robot [kg]", False),
-    "crowding": ("n", [100, 200, 400], 50, "robots N in 10 m x 6 m", True),
+    "crowding": ("n", [100, 200, 400, 800], 50, "robots N in 10 m x 6 m", True),
     "speed": ("v_max", [0.2, 0.3, 0.5], 0.1, "v_max [m/s]", False),
     "gauci": (None, [], None, "controller", False),
 }
@@ -160,14 +167,40 @@ def gather(out: Path, sweeps: dict) -> tuple[list[dict], list[dict], list[dict]]
     return gaps, health, div
 
 
+def failures(out: Path, sweeps: dict) -> dict[tuple[str, str], tuple[int, int]]:
+    """{(condition, value as text): (failed dynamic runs, dynamic runs)} from the manifests:
+    a run the physics stopped (a robot tipped over, left the arena, MuJoCo warned) is the
+    clearest sign of a broken condition, and it has no metrics to pair."""
+    counts: dict[tuple[str, str], list[int]] = {}
+    for name in sweeps:
+        manifest = json.loads((out / name / MANIFEST).read_text())
+        conds = [c for c in CONDITIONS if c in sweeps] if name == "baseline" else [name]
+        for cond in conds:
+            key, _values, default, _label, _log = CONDITIONS[cond]
+            for run in manifest["runs"].values():
+                ov = run["overrides"]
+                if ov.get("backend") != "dynamic":
+                    continue
+                if name == "baseline":
+                    value = "dwknn" if cond == "gauci" else default
+                else:
+                    value = ov[key] if key else "gauci"
+                c = counts.setdefault((cond, str(value)), [0, 0])
+                c[0] += run["state"] == "failed"
+                c[1] += 1
+    return {k: (v[0], v[1]) for k, v in counts.items()}
+
+
 def _x(cond: str, value: object) -> float:
     if cond == "gauci":
         return {"dwknn": 0.0, "gauci": 1.0}[str(value)]
     return float(value)
 
 
-def gap_figure(gaps: list[dict], metrics: list[str], path: Path) -> None:
-    """A column per condition, a row per metric: mean gap and 95 % CI against the value."""
+def gap_figure(gaps: list[dict], metrics: list[str], path: Path,
+               failed: dict[tuple[str, str], tuple[int, int]] | None = None) -> None:
+    """A column per condition, a row per metric: mean gap and 95 % CI against the value;
+    values where the physics stopped dynamic runs are marked in the top row."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -203,6 +236,12 @@ def gap_figure(gaps: list[dict], metrics: list[str], path: Path) -> None:
                 ax.set_xticks(ticks, [f"{t:g}" for t in ticks], fontsize=7)
                 ax.minorticks_off()
                 ax.axvline(float(default), color="0.6", ls=":", lw=1)
+            if i == 0:
+                for (c, v), (bad, total) in (failed or {}).items():
+                    if c == cond and bad:
+                        ax.annotate(f"{bad}/{total} failed", (_x(cond, v), 1.0),
+                                    xycoords=("data", "axes fraction"), ha="center", va="bottom",
+                                    color="tab:red", fontsize=7)
             if j == 0:
                 ax.set_ylabel(f"{LABELS.get(m, m)}\ndynamic - kinematic")
             if i == len(metrics) - 1:
@@ -256,7 +295,8 @@ def divergence_figure(div: list[dict], path: Path) -> None:
 
 
 def table(gaps: list[dict], health: list[dict], metrics: list[str], wall: float, cpu: float,
-          seeds: int, steps: int) -> tuple[list[dict], str]:
+          seeds: int, steps: int, failed: dict[tuple[str, str], tuple[int, int]] | None = None
+          ) -> tuple[list[dict], str]:
     """The study's table: one row per (condition, value, metric), health beside it."""
     rows = []
     for g in gaps:
@@ -271,7 +311,9 @@ def table(gaps: list[dict], health: list[dict], metrics: list[str], wall: float,
                      "slip_mean_pct": h.get("slip_mean_pct", ""),
                      "contacts_per_step": h.get("contacts_per_step", ""),
                      "max_penetration_mm": h.get("max_penetration_mm", ""),
-                     "max_tilt_deg": h.get("max_tilt_deg", "")})
+                     "max_tilt_deg": h.get("max_tilt_deg", ""),
+                     "dynamic_failed": "{}/{}".format(*(failed or {}).get(
+                         (g["condition"], str(g["cvalue"])), ("", "")))})
     rows.sort(key=lambda r: (list(CONDITIONS).index(r["condition"]), _x(r["condition"], r["value"]),
                              metrics.index(r["metric"])))
 
@@ -283,16 +325,17 @@ def table(gaps: list[dict], health: list[dict], metrics: list[str], wall: float,
           f"the runs themselves took {cpu:.0f} s of worker time in all.", "",
           "Gap = dynamic - kinematic at the last step, mean over seed pairs with its 95 % "
           "bootstrap interval; p: Wilcoxon signed-rank. Health: the dynamic runs' mean wheel "
-          "slip, body contacts per control step, deepest penetration, largest tilt.", "",
+          "slip, body contacts per control step, deepest penetration, largest tilt, and how many "
+          "dynamic runs the physics stopped (failed / all; failed runs have no pair).", "",
           "| condition | value | metric | pairs | kinematic | dynamic | gap | 95 % CI | p | "
-          "slip % | contacts/step | penetration mm | tilt deg |", "|" + "---|" * 13]
+          "slip % | contacts/step | penetration mm | tilt deg | failed |", "|" + "---|" * 14]
     for r in rows:
         md.append(f"| {r['condition']} | {r['value']} | {LABELS.get(r['metric'], r['metric'])} | "
                   f"{r['pairs']} | {f(r['kinematic_median'], '.4g')} | {f(r['dynamic_median'], '.4g')}"
                   f" | {f(r['mean_gap'], '+.4g')} | [{f(r['ci_low'], '+.3g')}, {f(r['ci_high'], '+.3g')}]"
                   f" | {f(r['wilcoxon_p'], '.3g')} | {f(r['slip_mean_pct'], '.2f')} | "
                   f"{f(r['contacts_per_step'], '.2f')} | {f(r['max_penetration_mm'], '.2f')} | "
-                  f"{f(r['max_tilt_deg'], '.1f')} |")
+                  f"{f(r['max_tilt_deg'], '.1f')} | {r['dynamic_failed']} |")
     return rows, "\n".join(md) + "\n"
 
 
@@ -348,9 +391,10 @@ def main(argv: list[str] | None = None) -> int:
         if m not in present:
             print(f"physics_matters: metric '{m}' is not in these runs' metrics.csv; left out",
                   file=sys.stderr)
-    gap_figure(gaps, metrics, out / "physics_matters.png")
+    failed = failures(out, sweeps)
+    gap_figure(gaps, metrics, out / "physics_matters.png", failed)
     divergence_figure(div, out / "divergence.png")
-    rows, md = table(gaps, health, metrics, wall, cpu, seeds, steps)
+    rows, md = table(gaps, health, metrics, wall, cpu, seeds, steps, failed)
     (out / "physics_matters.md").write_text(md + "\n![gap](physics_matters.png)\n\n"
                                             "![divergence](divergence.png)\n")
     with open(out / "physics_matters.csv", "w", newline="") as f:

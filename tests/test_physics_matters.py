@@ -39,6 +39,7 @@ def test_tiny_study_writes_figure_table_and_divergence(tmp_path):
             for s in range(2)]
     assert float(fw["0.05"]["mean_gap"]) == pytest.approx(np.mean(diff), abs=1e-12)
     assert float(fw["0.05"]["slip_mean_pct"]) > float(fw["1.0"]["slip_mean_pct"])
+    assert fw["0.05"]["dynamic_failed"] == "0/2" and fw["1.0"]["dynamic_failed"] == "0/2"
     # Gauci: run where the install has it, otherwise skipped with a message that says why.
     if not any(r["condition"] == "gauci" for r in rows):
         assert "skipping condition 'gauci'" in p.stderr

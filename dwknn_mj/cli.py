@@ -24,35 +24,10 @@ from .config import (
     parse_set,
     validate,
 )
+from .progress import Progress
 
 EXIT_BAD_INPUT = 2
 EXIT_PHYSICS = 3
-
-
-class Progress:
-    """A one-line progress bar on a terminal; silent elsewhere."""
-
-    def __init__(self, label: str, enabled: bool | None = None):
-        self.label = label
-        self.enabled = sys.stderr.isatty() if enabled is None else enabled
-        self.t0 = time.perf_counter()
-        self.last = 0.0
-
-    def __call__(self, done: int, total: int) -> None:
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        if now - self.last < 0.2 and done < total:
-            return
-        self.last = now
-        frac = done / max(total, 1)
-        el = now - self.t0
-        eta = el / frac - el if frac > 0 else float("nan")
-        bar = "#" * int(30 * frac)
-        sys.stderr.write(f"\r{self.label} [{bar:<30}] {done}/{total}  {el:5.1f}s  ETA {eta:5.1f}s ")
-        if done >= total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
 
 
 def _config_args(p: argparse.ArgumentParser, backend_default: str | None = None) -> None:

@@ -150,7 +150,7 @@ def make_executor(workers: int | None, scheduler: str | None) -> tuple[Executor,
 def run_sweep(grid_file: str | Path, out: str | Path, workers: int | None = None,
               scheduler: str | None = None, quiet: bool = False) -> int:
     """Run (or resume) the grid in ``grid_file`` into ``out``; 0 when every run completed."""
-    from .cli import Progress
+    from .progress import Progress
 
     if workers is not None and workers < 1:
         raise ConfigError(f"parameter 'workers' = {workers} is not allowed; allowed: an integer >= 1")
@@ -177,7 +177,7 @@ def run_sweep(grid_file: str | Path, out: str | Path, workers: int | None = None
     done0 = len(runs) - len(todo)
     if not quiet:
         print(f"sweep: {len(runs)} runs, {done0} already done, {len(todo)} to run", flush=True)
-    progress = Progress("sweep", enabled=None if not quiet else False)
+    progress = Progress("sweep", enabled=None if not quiet else False, unit="runs")
     failed = sum(1 for s in state.values() if s == "failed")
     executor, client = make_executor(workers, scheduler)
     try:

@@ -181,19 +181,30 @@ def _run(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
 
 
 def cmd_render(args: argparse.Namespace) -> int:
-    from .render.video import render_run
+    from .render.video import RenderInterrupted, render_run
 
-    n = render_run(args.run_dir, args.out, fps=args.fps, every=args.every, width=args.width,
-                   height=args.height, cameras=args.camera, trails=args.trails,
-                   links=not args.no_links, overwrite=args.overwrite, show_rays=args.show_rays)
-    print(f"wrote {n} frames to {args.out}")
+    progress = Progress(f"render {Path(args.out).name}", enabled=None if not args.quiet else False,
+                        unit="frames")
+    try:
+        n = render_run(args.run_dir, args.out, fps=args.fps, every=args.every, width=args.width,
+                       height=args.height, cameras=args.camera, trails=args.trails,
+                       links=not args.no_links, overwrite=args.overwrite,
+                       show_rays=args.show_rays, colour_by=args.colour_by, labels=args.labels,
+                       progress=progress)
+    except (KeyboardInterrupt, RenderInterrupted):
+        progress.close()
+        print(f"\ndwknn render: interrupted; {args.out} not written", file=sys.stderr)
+        return 130
+    if not args.quiet:
+        print(f"wrote {n} frames to {args.out}")
     return 0
 
 
 def cmd_figure2(args: argparse.Namespace) -> int:
     from .render.figures import figure2
 
-    paths = figure2(args.run_dirs, args.out, steps=tuple(args.steps_at))
+    paths = figure2(args.run_dirs, args.out, steps=args.steps_at, colour_by=args.colour_by,
+                    overwrite=args.overwrite)
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
 
@@ -259,19 +270,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("run_dir")
     p.add_argument("--out", required=True, metavar="FILE.mp4|gif")
     p.add_argument("--camera", action="append", choices=("top", "perspective", "follow"),
-                   help="camera (repeatable: several cameras tile one frame); default top")
+                   help="top (orthographic, overhead), perspective (whole arena at 50 deg) or "
+                   "follow (the swarm up close); repeatable: several cameras tile one frame; "
+                   "default top")
     p.add_argument("--trails", type=int, default=0, metavar="STEPS", help="trail length in steps")
-    p.add_argument("--no-links", action="store_true", help="hide the DW-KNN links")
+    p.add_argument("--no-links", action="store_true", help="hide the links (drawn when the run "
+                   "recorded a links array)")
+    p.add_argument("--colour-by", "--color-by", dest="colour_by", metavar="NAME",
+                   help="colour robots by this per-robot array of the run (default: density "
+                   "when recorded; 'none' for one plain colour)")
+    p.add_argument("--labels", action="store_true", help="write each robot's id beside it")
     p.add_argument("--show-rays", action="store_true",
-                   help="draw the 24 proximity rays and sites (slow: off by default)")
+                   help="draw the 24 proximity rays of every robot (slow: off by default)")
     p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress, no summary line")
     _video_args(p)
     p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("figure2", help="the paper's Figure 2 snapshots from run folders")
     p.add_argument("run_dirs", nargs="+")
     p.add_argument("--out", required=True, metavar="PREFIX", help="writes PREFIX.png and PREFIX.pdf")
-    p.add_argument("--steps-at", type=int, nargs="+", default=[0, 400, 1200, 2000])
+    p.add_argument("--steps-at", type=int, nargs="+", default=None, metavar="STEP",
+                   help="steps to show (default: 0, 20 %%, 60 %% and 100 %% of each run, the "
+                   "paper's 0, 400, 1200, 2000 for 2000 steps); every step must be in every run")
+    p.add_argument("--colour-by", "--color-by", dest="colour_by", metavar="NAME",
+                   help="colour robots by this per-robot array (e.g. density; default: one colour)")
+    p.add_argument("--overwrite", action="store_true", help="replace existing PREFIX.png/.pdf")
     p.set_defaults(func=cmd_figure2)
 
     p = sub.add_parser("sweep", help="run a grid of runs from a TOML file (resumable)")
@@ -306,17 +330,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from .render.gl import RenderUnavailable, check_gl_name, select_gl
     from .results import OutputError
 
-    if args.command == "render" or getattr(args, "video", None):
-        # MuJoCo fixes its GL backend when first imported: choose it before anything does.
-        from .render.gl import RenderUnavailable, select_gl
-
-        try:
+    try:
+        check_gl_name()  # importing mujoco with a bad MUJOCO_GL raises: say so in one line
+        if args.command == "render" or getattr(args, "video", None):
+            # MuJoCo fixes its GL backend when first imported: choose it before anything does.
             select_gl()
-        except RenderUnavailable as exc:
-            print(f"dwknn {args.command}: error: {exc}", file=sys.stderr)
-            return EXIT_BAD_INPUT
+    except RenderUnavailable as exc:
+        print(f"dwknn {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
         return int(args.func(args) or 0)
     except (ConfigError, OutputError, FileNotFoundError) as exc:

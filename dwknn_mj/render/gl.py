@@ -19,11 +19,11 @@ _PROBE = (
     "m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom size=\"1\"/></worldbody></mujoco>'); "
     "r = mujoco.Renderer(m, 8, 8); d = mujoco.MjData(m); r.update_scene(d); r.render()"
 )
-INSTALL_HINT = (
-    "no offscreen OpenGL found: install EGL (Debian: apt-get install libegl1 libgl1, plus a GPU "
-    "driver or Mesa's libegl-mesa0) or OSMesa (Debian: apt-get install libosmesa6), or set "
-    "MUJOCO_GL to a working backend"
+HOW_TO_INSTALL = (
+    "install EGL (Debian: apt-get install libegl1 libgl1, plus a GPU driver or Mesa's "
+    "libegl-mesa0) or OSMesa (Debian: apt-get install libosmesa6)"
 )
+INSTALL_HINT = f"no offscreen OpenGL found: {HOW_TO_INSTALL}, or set MUJOCO_GL to a working backend"
 
 
 class RenderUnavailable(RuntimeError):
@@ -40,10 +40,34 @@ def gl_works(backend: str) -> bool:
     return p.returncode == 0
 
 
+KNOWN = (*CANDIDATES, "glfw")  # what MuJoCo's Python bindings accept for MUJOCO_GL
+_CHECKED = "DWKNN_GL_CHECKED"  # set once an explicit MUJOCO_GL was probed (children skip it)
+
+
+def check_gl_name() -> None:
+    """Refuse a ``MUJOCO_GL`` that MuJoCo does not know (``import mujoco`` would raise)."""
+    chosen = os.environ.get("MUJOCO_GL", "").strip().lower()
+    if chosen and chosen not in KNOWN:
+        raise RenderUnavailable(f"MUJOCO_GL={chosen!r} is not a GL backend; allowed: "
+                                f"{', '.join(KNOWN)} (or unset, to choose automatically)")
+
+
 def select_gl() -> str:
-    """Pick and export the offscreen GL backend; raise RenderUnavailable with what to install."""
+    """Pick and export the offscreen GL backend; raise RenderUnavailable with what to install.
+
+    An explicit ``MUJOCO_GL`` must name a backend MuJoCo knows and that works here (probed
+    once in a child process), so that a typo or a library that is not installed is one
+    clear message rather than a crash deep inside the first frame.
+    """
     chosen = os.environ.get("MUJOCO_GL", "").strip().lower()
     if chosen:
+        check_gl_name()
+        if os.environ.get(_CHECKED) != chosen:
+            if not gl_works(chosen):
+                raise RenderUnavailable(f"MUJOCO_GL={chosen} does not work on this machine "
+                                        f"(library missing or no display): {HOW_TO_INSTALL}, "
+                                        "or unset MUJOCO_GL to choose automatically")
+            os.environ[_CHECKED] = chosen
         os.environ.setdefault("PYOPENGL_PLATFORM", chosen if chosen in CANDIDATES else "")
         return chosen
     ctx = sys.modules.get("mujoco.rendering.classic.gl_context")
@@ -55,5 +79,6 @@ def select_gl() -> str:
         if gl_works(backend):
             os.environ["MUJOCO_GL"] = backend
             os.environ["PYOPENGL_PLATFORM"] = backend
+            os.environ[_CHECKED] = backend
             return backend
     raise RenderUnavailable(INSTALL_HINT)

@@ -1,31 +1,102 @@
 """Videos of runs: MP4 (H.264 through imageio-ffmpeg) or GIF, written atomically.
 
 ``render_run`` draws a finished run folder; ``LiveVideo`` is the ``dwknn run --video``
-hook that draws each k-th step as the simulation produces it.
+hook that draws each k-th step as the simulation produces it. Every request is checked
+before the first frame (output name, frame size, rate, trail length, what to colour by),
+and the video is written to a hidden ``.NAME.partial-PID`` file beside the target that is
+renamed into place when complete and removed when the render fails, is interrupted
+(Ctrl-C) or receives SIGTERM: a file under the target name is always a whole video.
 """
 
 from __future__ import annotations
 
+import math
 import os
+import signal
+import threading
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ..config import ConfigError, RunConfig
 from ..results import load_run
-from .scene import SwarmRenderer
+from .scene import CAMERAS, ColourScale, SwarmRenderer
 
 FORMATS = (".mp4", ".gif")
+MAX_FPS = 240.0
+DEFAULT_COLOUR = "density"
+
+
+class RenderInterrupted(BaseException):
+    """A render stopped by SIGTERM (a BaseException, like KeyboardInterrupt)."""
 
 
 def check_video_path(path: str | Path, overwrite: bool) -> Path:
     """Validate the output name before any work is done."""
     p = Path(path)
+    if p.is_dir():
+        raise ConfigError(f"video '{p}' is a directory; allowed: a file name ending in .mp4 or .gif")
     if p.suffix.lower() not in FORMATS:
         raise ConfigError(f"video '{p}': the file name must end in .mp4 or .gif")
     if p.exists() and not overwrite:
         raise ConfigError(f"video '{p}' exists; pass --overwrite to replace it")
+    parent = p.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ConfigError(f"video '{p}': '{parent}' is not a directory")
+    if not os.access(parent, os.W_OK):
+        raise ConfigError(f"video '{p}': directory '{parent}' is not writable")
     return p
+
+
+def check_video_options(width: int, height: int, every: int, fps: float, trails: int = 0,
+                        cameras: list[str] | None = None) -> None:
+    """Refuse sizes, rates and trail lengths that cannot make a video, in one line each."""
+    if not (16 <= width <= 4096 and 16 <= height <= 4096):
+        raise ConfigError(f"parameter 'width'/'height' = {width}x{height} is not allowed; "
+                          "allowed: 16 .. 4096 pixels")
+    if every < 1:
+        raise ConfigError(f"parameter 'every' = {every} is not allowed; allowed: an integer >= 1")
+    if not (isinstance(fps, int | float) and math.isfinite(fps) and 0 < fps <= MAX_FPS):
+        raise ConfigError(f"parameter 'fps' = {fps} is not allowed; allowed: a number > 0 "
+                          f"and <= {MAX_FPS:g}")
+    if trails < 0:
+        raise ConfigError(f"parameter 'trails' = {trails} is not allowed; allowed: an integer "
+                          ">= 0 (steps of trail behind each robot)")
+    for c in cameras or []:
+        if c not in CAMERAS:
+            raise ConfigError(f"camera '{c}' is not allowed; allowed: {', '.join(CAMERAS)}")
+    n_cam = len(cameras or ["top"])
+    if width // n_cam < 64 or height < 96:
+        raise ConfigError(f"parameter 'width'/'height' = {width}x{height} is too small for "
+                          f"{n_cam} camera tile(s); allowed: at least 64 x 96 pixels per tile")
+
+
+def per_robot_scalars(arrays: dict[str, Any], steps: int, n: int) -> list[str]:
+    """Names of the (S+1, N) numeric arrays of a run: what robots can be coloured by."""
+    out = []
+    for name, a in arrays.items():
+        if (isinstance(a, np.ndarray) and a.shape == (steps, n) and name != "pose"
+                and np.issubdtype(a.dtype, np.number)):
+            out.append(name)
+    return sorted(out)
+
+
+def choose_colour(arrays: dict[str, Any], steps: int, n: int, colour_by: str | None
+                  ) -> str | None:
+    """The array to colour robots by: ``colour_by`` ("none" for plain), else density if
+    the run has it, else none; an unknown name is an error listing what the run has."""
+    have = per_robot_scalars(arrays, steps, n)
+    if colour_by is None:
+        return DEFAULT_COLOUR if DEFAULT_COLOUR in have else None
+    if colour_by == "none":
+        return None
+    if colour_by not in have:
+        raise ConfigError(f"--colour-by '{colour_by}' is not a per-robot array of this run; "
+                          f"allowed: {', '.join(have + ['none'])}")
+    return colour_by
 
 
 class VideoWriter:
@@ -34,13 +105,13 @@ class VideoWriter:
     def __init__(self, path: str | Path, fps: float):
         import imageio.v2 as iio
 
-        if not fps > 0:
-            raise ConfigError(f"parameter 'fps' = {fps} is not allowed; allowed: > 0")
+        if not (math.isfinite(fps) and fps > 0):
+            raise ConfigError(f"parameter 'fps' = {fps} is not allowed; allowed: a number > 0")
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.tmp = self.path.with_name(f".{self.path.stem}.partial-{os.getpid()}{self.path.suffix}")
         if self.path.suffix.lower() == ".mp4":
-            self.w = iio.get_writer(self.tmp, fps=fps, codec="libx264", quality=7,
+            self.w = iio.get_writer(self.tmp, fps=fps, codec="libx264", quality=8,
                                     pixelformat="yuv420p", macro_block_size=16,
                                     ffmpeg_log_level="error")
         else:
@@ -52,61 +123,115 @@ class VideoWriter:
         self.frames += 1
 
     def close(self) -> None:
-        self.w.close()
+        try:
+            self.w.close()
+        except BaseException:
+            self.tmp.unlink(missing_ok=True)
+            raise
         os.replace(self.tmp, self.path)
 
     def abort(self) -> None:
         try:
             self.w.close()
+        except Exception:  # noqa: BLE001  (the encoder may already be dead; the file goes anyway)
+            pass
         finally:
             self.tmp.unlink(missing_ok=True)
 
 
-def _check_size(width: int, height: int, every: int) -> None:
-    if not (16 <= width <= 4096 and 16 <= height <= 4096):
-        raise ConfigError(f"parameter 'width'/'height' = {width}x{height} is not allowed; "
-                          "allowed: 16 .. 4096 pixels")
-    if every < 1:
-        raise ConfigError(f"parameter 'every' = {every} is not allowed; allowed: an integer >= 1")
+class _StopOnSigterm:
+    """SIGTERM sets a flag that the frame loop turns into :class:`RenderInterrupted`."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._old: Any = None
+        self._active = threading.current_thread() is threading.main_thread()
+
+    def __enter__(self) -> _StopOnSigterm:
+        if self._active:
+            self._old = signal.signal(signal.SIGTERM, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._active:
+            signal.signal(signal.SIGTERM, signal.SIG_DFL if self._old is None else self._old)
+
+    def _handle(self, signum, frame) -> None:  # noqa: ARG002
+        self.requested = True
+
+    def check(self) -> None:
+        if self.requested:
+            raise RenderInterrupted()
 
 
 def render_run(run_dir: str | Path, out: str | Path, fps: float = 20.0, every: int = 5,
                width: int = 640, height: int = 480, cameras: list[str] | None = None,
                trails: int = 0, links: bool = True, overwrite: bool = False,
-               show_rays: bool = False) -> int:
-    """Render a finished run folder to ``out``; returns the number of frames."""
+               show_rays: bool = False, colour_by: str | None = None, labels: bool = False,
+               progress=None) -> int:
+    """Render a finished run folder to ``out``; returns the number of frames.
+
+    Links are drawn when the run recorded a ``links`` array (and ``links`` is true);
+    robots are coloured by ``colour_by`` (any (S+1, N) array of the run), by default
+    ``density`` when the run has it, on a scale fitted to the whole run. ``progress(done,
+    total)`` is called after each frame.
+    """
     out = check_video_path(out, overwrite)
-    _check_size(width, height, every)
+    cameras = list(cameras or ["top"])
+    check_video_options(width, height, every, fps, trails, cameras)
     run = load_run(run_dir)
     cfg = RunConfig.from_dict(run["meta"]["config"])
-    r = SwarmRenderer(cfg, width, height, cameras or ["top"], show_rays=show_rays)
-    writer = VideoWriter(out, fps)
-    try:
-        for t in range(0, len(run["pose"]), every):
-            writer.add(r.frame(run["pose"][t], run["links"][t], run["density"][t], t,
-                               trails=trails, show_links=links))
-    except BaseException:
-        writer.abort()
-        raise
-    finally:
-        r.close()
-    writer.close()
+    pose = run["pose"]
+    steps, n = pose.shape[0], pose.shape[1]
+    name = choose_colour(run, steps, n, colour_by)
+    scale = ColourScale.for_values(name, run[name]) if name else None
+    link_arr = run.get("links") if links else None
+    if link_arr is not None and link_arr.shape[:2] != (steps, n):
+        link_arr = None
+    frames = range(0, steps, every)
+    with _StopOnSigterm() as stop:
+        r = SwarmRenderer(cfg, width, height, cameras, colour=scale, show_rays=show_rays,
+                          labels=labels)
+        writer = VideoWriter(out, fps)
+        try:
+            for k, t in enumerate(frames, start=1):
+                stop.check()
+                writer.add(r.frame(pose[t], t, None if link_arr is None else link_arr[t],
+                                   None if name is None else run[name][t], trails=trails))
+                if progress is not None:
+                    progress(k, len(frames))
+            stop.check()
+            writer.close()
+        except BaseException:
+            writer.abort()
+            raise
+        finally:
+            r.close()
     return writer.frames
 
 
 class LiveVideo:
-    """``simulate(..., on_step=video.on_step)`` renders every ``every``-th step."""
+    """``simulate(..., on_step=video.on_step)`` renders every ``every``-th step.
+
+    The run is not finished, so the colour scale cannot be fitted to it: density runs
+    from 0 to 6 sigma (sigma = 10 / (7 pi h^2), the kernel at zero distance; a robot in a
+    crowd reaches a few sigma), fixed for the whole video.
+    """
 
     def __init__(self, cfg: RunConfig, path: str | Path, fps: float = 20.0, every: int = 5,
                  width: int = 640, height: int = 480, cameras: list[str] | None = None):
-        _check_size(width, height, every)
+        cameras = list(cameras or ["top"])
+        check_video_options(width, height, every, fps, 0, cameras)
         self.every = every
-        self.renderer = SwarmRenderer(cfg, width, height, cameras or ["top"])
+        sigma = 10.0 / (7.0 * math.pi * cfg.controller.h ** 2)
+        scale = ColourScale("density", 0.0, float(nice_ceil_6(sigma)), "m\u207b\u00b2")
+        self.renderer = SwarmRenderer(cfg, width, height, cameras, colour=scale)
         self.writer = VideoWriter(path, fps)
 
-    def on_step(self, step: int, pose: np.ndarray, links: np.ndarray, density: np.ndarray) -> None:
+    def on_step(self, step: int, pose: np.ndarray, links: np.ndarray | None = None,
+                density: np.ndarray | None = None) -> None:
         if step % self.every == 0:
-            self.writer.add(self.renderer.frame(pose, links, density, step))
+            self.writer.add(self.renderer.frame(pose, step, links, density))
 
     def close(self) -> None:
         self.renderer.close()
@@ -115,3 +240,10 @@ class LiveVideo:
     def abort(self) -> None:
         self.renderer.close()
         self.writer.abort()
+
+
+def nice_ceil_6(sigma: float) -> float:
+    """6 sigma rounded up to a readable number (the live video's density scale end)."""
+    from .scene import nice_ceil
+
+    return nice_ceil(6.0 * sigma)

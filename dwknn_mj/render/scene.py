@@ -153,10 +153,10 @@ class SwarmRenderer:
         # plate; it scales with the robot, so it stays readable whatever the zoom.
         for i in range(cfg.n):
             body = spec.body(robot_prefix(i) + "footbot")
-            body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.46 * r_s, 0.20 * r_s, 0.001],
+            body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.47 * r_s, 0.24 * r_s, 0.001],
                           pos=[0.46 * r_s, 0, ROBOT_TOP + 0.001], rgba=list(HEADING_EDGE_RGBA),
                           contype=0, conaffinity=0, group=1, mass=0)
-            body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.40 * r_s, 0.11 * r_s, 0.001],
+            body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.41 * r_s, 0.13 * r_s, 0.001],
                           pos=[0.48 * r_s, 0, ROBOT_TOP + 0.003], rgba=list(HEADING_RGBA),
                           contype=0, conaffinity=0, group=1, mass=0)
         for k in range(len(cfg.arena.obstacles)):

@@ -1,18 +1,56 @@
-"""Publication figures with matplotlib (no GL needed): the paper's Figure 2 snapshots."""
+"""Publication figures with matplotlib (no GL needed): the paper's Figure 2 snapshots.
+
+Figure 2 shows each run (a row) at a few steps (columns): walls and obstacles, robots as
+discs with a heading line, the links when the run recorded them, optionally robots
+coloured by a per-robot array (``colour_by``, e.g. density) with a colour bar, and a 1 m
+scale bar. Panels are labelled "step S (t = T s)", as the videos are. Only steps the
+runs have are shown: a step past a run's end is refused, never replaced by the last one.
+"""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
 
-from ..config import RunConfig
+from ..config import ConfigError, RunConfig
 from ..results import load_run
+from .scene import UNITS, ColourScale, nice_ceil
+from .video import per_robot_scalars
+
+PAPER_FRACTIONS = (0.0, 0.2, 0.6, 1.0)  # the paper's 0, 400, 1200, 2000 of 2000 steps
+ROBOT_COLOUR = "tab:blue"
+LINK_COLOUR = "tab:orange"
 
 
-def draw_swarm(ax, cfg: RunConfig, pose: np.ndarray, links: np.ndarray | None,
-               title: str = "") -> None:
-    """Arena walls, robots (discs with a heading tick) and selected links on ``ax``."""
+def default_steps(last: int) -> tuple[int, ...]:
+    """The paper's snapshot times as fractions of a run of ``last`` steps, without repeats."""
+    return tuple(dict.fromkeys(int(round(f * last)) for f in PAPER_FRACTIONS))
+
+
+def check_steps(steps: list[int] | tuple[int, ...], last: int, run_dir: str | Path) -> None:
+    """Refuse snapshot steps that the run does not have (0 .. ``last``)."""
+    for t in steps:
+        if not 0 <= t <= last:
+            raise ConfigError(f"--steps-at {t} is not a step of run '{run_dir}'; allowed: "
+                              f"0 .. {last} (its steps)")
+
+
+def _label(cfg: RunConfig) -> str:
+    ctl = cfg.controller
+    name = getattr(ctl, "name", None) or getattr(ctl, "selection", "")
+    name = {"dwknn": "DW-KNN", "knn": "KNN"}.get(str(name), str(name))
+    k = getattr(ctl, "k", None)
+    return f"N = {cfg.n}" + (f", K = {k}" if k is not None else "") + f", {name}, {cfg.backend}"
+
+
+def draw_swarm(ax, cfg: RunConfig, pose: np.ndarray, links: np.ndarray | None = None,
+               title: str = "", colours: np.ndarray | None = None,
+               scale_bar: bool = True) -> None:
+    """Arena walls and obstacles, robots (discs with a heading line), links when given,
+    and (``scale_bar``) a 1 m scale bar below the arena, on ``ax``. ``colours`` (N, 4) RGBA, else one
+    colour."""
     from matplotlib.collections import LineCollection, PatchCollection
     from matplotlib.patches import Circle, Rectangle
 
@@ -21,52 +59,116 @@ def draw_swarm(ax, cfg: RunConfig, pose: np.ndarray, links: np.ndarray | None,
     boxes = arena_boxes(cfg.arena.width, cfg.arena.height, cfg.arena.obstacles)
     ax.add_collection(PatchCollection(
         [Rectangle((b[0] - b[2], b[1] - b[3]), 2 * b[2], 2 * b[3]) for b in boxes],
-        facecolor="0.3", edgecolor="none"))
+        facecolor="0.25", edgecolor="none"))
     if links is not None:
         i, kk = np.nonzero(links >= 0)
         segs = np.stack([pose[i, :2], pose[links[i, kk], :2]], axis=1)
-        ax.add_collection(LineCollection(segs, colors="tab:orange", linewidths=0.6, zorder=2))
+        ax.add_collection(LineCollection(segs, colors=LINK_COLOUR, linewidths=0.6, zorder=2))
     r = cfg.robot.body_radius
     ax.add_collection(PatchCollection([Circle((x, y), r) for x, y in pose[:, :2]],
-                                      facecolor="tab:blue", edgecolor="k", linewidths=0.3, zorder=3))
+                                      facecolor=ROBOT_COLOUR if colours is None else colours,
+                                      edgecolor="k", linewidths=0.3, zorder=3))
     tip = pose[:, :2] + r * np.column_stack([np.cos(pose[:, 2]), np.sin(pose[:, 2])])
     ax.add_collection(LineCollection(np.stack([pose[:, :2], tip], axis=1), colors="w",
                                      linewidths=0.6, zorder=4))
     w, h = cfg.arena.width / 2 + 0.1, cfg.arena.height / 2 + 0.1
+    below = 0.06 * cfg.arena.height + 0.15  # room for the scale bar under the south wall
     ax.set_xlim(-w, w)
-    ax.set_ylim(-h, h)
+    ax.set_ylim(-h - below, h)  # the same in every panel, bar or not, so arenas line up
     ax.set_aspect("equal")
     ax.set_xticks([])
     ax.set_yticks([])
+    for side in ax.spines.values():
+        side.set_visible(False)
+    if scale_bar:
+        x0, y0 = -w + 0.1, -h - 0.55 * below
+        ax.plot([x0, x0 + 1.0], [y0, y0], color="k", linewidth=1.5, solid_capstyle="butt")
+        ax.text(x0 + 1.1, y0, "1 m", va="center", ha="left", fontsize=6)
     ax.set_title(title, fontsize=8)
 
 
+def _check_out(out: Path, overwrite: bool) -> list[Path]:
+    paths = [out.with_suffix(ext) if out.suffix in (".png", ".pdf") else Path(f"{out}{ext}")
+             for ext in (".png", ".pdf")]
+    for p in paths:
+        if p.is_dir():
+            raise ConfigError(f"--out '{p}' is a directory; allowed: a file name prefix")
+        if p.exists() and not overwrite:
+            raise ConfigError(f"'{p}' exists; pass --overwrite to replace it")
+    return paths
+
+
 def figure2(run_dirs: list[str | Path], out: str | Path,
-            steps: tuple[int, ...] = (0, 400, 1200, 2000)) -> list[Path]:
-    """Snapshots of each run (a row) at ``steps`` (columns); writes OUT.png and OUT.pdf."""
+            steps: list[int] | tuple[int, ...] | None = None, colour_by: str | None = None,
+            overwrite: bool = True) -> list[Path]:
+    """Snapshots of each run (a row) at ``steps`` (columns); writes OUT.png and OUT.pdf.
+
+    ``steps`` default to 0, 20 %, 60 % and 100 % of each run (the paper's 0, 400, 1200,
+    2000 for 2000 steps); given steps must exist in every run. Both files are written
+    beside their targets and renamed into place.
+    """
+    paths = _check_out(Path(out), overwrite)
+    runs = [load_run(d) for d in run_dirs]
+    cfgs = [RunConfig.from_dict(run["meta"]["config"]) for run in runs]
+    lasts = [len(run["pose"]) - 1 for run in runs]
+    if steps is not None:
+        steps = tuple(steps)
+        for d, last in zip(run_dirs, lasts, strict=True):
+            check_steps(steps, last, d)
+    per_run_steps = [steps if steps is not None else default_steps(last) for last in lasts]
+    scale = None
+    if colour_by is not None:
+        for d, run in zip(run_dirs, runs, strict=True):
+            have = per_robot_scalars(run, run["pose"].shape[0], run["pose"].shape[1])
+            if colour_by not in have:
+                raise ConfigError(f"--colour-by '{colour_by}' is not a per-robot array of run "
+                                  f"'{d}'; allowed: {', '.join(have)}")
+        hi = max(float(np.nanpercentile(run[colour_by], 99)) for run in runs)
+        scale = ColourScale(colour_by, 0.0, nice_ceil(hi), UNITS.get(colour_by, ""))
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    runs = [load_run(d) for d in run_dirs]
-    fig, axes = plt.subplots(len(runs), len(steps), figsize=(2.6 * len(steps), 1.75 * len(runs) + 0.3),
-                             squeeze=False)
-    for row, run in enumerate(runs):
-        cfg = RunConfig.from_dict(run["meta"]["config"])
-        last = len(run["pose"]) - 1
-        for col, t in enumerate(steps):
-            tt = min(t, last)
-            label = (f"N={cfg.n} K={cfg.controller.k} {cfg.backend}, " if col == 0 else "") + \
-                f"t = {tt}"
-            draw_swarm(axes[row, col], cfg, run["pose"][tt], run["links"][tt], label)
+    ncol = max(len(s) for s in per_run_steps)
+    aspect = max(c.arena.height / c.arena.width for c in cfgs)
+    fig, axes = plt.subplots(len(runs), ncol, squeeze=False,
+                             figsize=(2.6 * ncol + (0.9 if scale else 0.0),
+                                      (2.6 * aspect + 0.55) * len(runs) + 0.2))
+    for row, (run, cfg, row_steps) in enumerate(zip(runs, cfgs, per_run_steps, strict=True)):
+        links = run.get("links")
+        for col in range(ncol):
+            ax = axes[row, col]
+            if col >= len(row_steps):
+                ax.set_axis_off()
+                continue
+            t = row_steps[col]
+            title = (_label(cfg) + "\n" if col == 0 else "\n") + f"step {t} (t = {t * cfg.dt:.1f} s)"
+            colours = None if scale is None else scale.rgba(run[colour_by][t])
+            draw_swarm(ax, cfg, run["pose"][t], None if links is None else links[t], title,
+                       colours=colours, scale_bar=col == 0)
     fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for ext in (".png", ".pdf"):
-        p = out.with_suffix(ext) if out.suffix in (".png", ".pdf") else Path(f"{out}{ext}")
-        fig.savefig(p, dpi=200)
-        paths.append(p)
-    plt.close(fig)
+    if scale is not None:
+        from matplotlib.cm import ScalarMappable
+        from matplotlib.colors import Normalize
+
+        sm = ScalarMappable(norm=Normalize(scale.vmin, scale.vmax), cmap=scale.cmap)
+        unit = {"m\u207b\u00b2": "m$^{-2}$"}.get(scale.unit, scale.unit)
+        cb = fig.colorbar(sm, ax=axes.ravel().tolist(), fraction=0.025, pad=0.01)
+        cb.set_label(f"{scale.name} [{unit}]" if unit else scale.name, fontsize=8)
+        cb.ax.tick_params(labelsize=7)
+    paths[0].parent.mkdir(parents=True, exist_ok=True)
+    tmps = []
+    try:
+        for p in paths:
+            tmp = p.with_name(f".{p.name}.partial-{os.getpid()}{p.suffix}")
+            tmps.append(tmp)
+            fig.savefig(tmp, dpi=200, format=p.suffix[1:])
+        for tmp, p in zip(tmps, paths, strict=True):
+            os.replace(tmp, p)
+    finally:
+        for tmp in tmps:
+            tmp.unlink(missing_ok=True)
+        plt.close(fig)
     return paths

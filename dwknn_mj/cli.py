@@ -1,4 +1,4 @@
-"""The ``dwknn`` command: model | run | render | figure2 | sweep | plot | compare | bench.
+"""The ``dwknn`` command: model | run | render | figure2 | sweep | plot | compare | export | bench.
 
 Bad input (an unknown option, a parameter out of range, an output folder in the way)
 prints one message naming the problem and exits with code 2 before anything is written.
@@ -232,6 +232,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_export(args: argparse.Namespace) -> int:
+    from .export import export
+
+    paths = export(args.path, args.out, fmt=args.format, overwrite=args.overwrite,
+                   quiet=args.quiet)
+    if not args.quiet:
+        print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from .bench import run_bench
 
@@ -316,6 +326,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--what", choices=("backend", "selection"), default="backend")
     p.add_argument("--out", metavar="DIR", help="default SWEEP_DIR/compare-<what>")
     p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("export", help="a run or sweep as long-form tables (CSV or Parquet)")
+    p.add_argument("path", metavar="RUN_DIR|SWEEP_DIR")
+    p.add_argument("--format", choices=("csv", "parquet"), default="csv")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="folder for robots.<fmt> (per run, step, robot), metrics.<fmt> (per run, "
+                   "step) and runs.<fmt> (parameters per run)")
+    p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("bench", help="speed benchmark: ms/step, robot-steps/s, RTF, memory")
     p.add_argument("--backends", nargs="+", default=list(BACKENDS), choices=BACKENDS)

@@ -98,12 +98,12 @@ def run_bench(backends: list[str], sizes: list[int], steps: int | None = None,
             rows.append(measure(backend, n, steps or DEFAULT_STEPS[backend], repeats))
             print(format_table(rows[-1:]).splitlines()[-1] if len(rows) > 1 else
                   format_table(rows), flush=True)
+    # The rows above, printed as each case finished, are the table: it is not repeated.
     print()
     print(f"medians of {repeats} runs each; per control step (0.1 s "
           "simulated). physics = backend stepping (MuJoCo, or arcs + collisions), prox = "
           "proximity rays, python = share of the step outside physics and rays; setup = model "
           "build and reset, once per run, not in the per-step figures.")
-    print(format_table(rows))
     if csv_path:
         Path(csv_path).parent.mkdir(parents=True, exist_ok=True)
         with open(csv_path, "w", newline="") as f:

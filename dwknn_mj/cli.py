@@ -7,6 +7,9 @@ prints one message naming the problem and exits with code 2 before anything is w
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
+import math
 import signal
 import sys
 import time
@@ -52,8 +55,55 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     return validate(cfg)
 
 
+PAPER_DENSITY = 150 / 60.0  # robots per m^2: the paper's largest swarm in its 10 m x 6 m arena
+ID_NAMES = {"backend", "n", "k", "seed"}  # always in a run folder's name
+
+
+def run_name(cfg: RunConfig) -> str:
+    """``<backend>-n<N>-k<K>-seed<S>`` plus ``-name=value`` for every other parameter that
+    differs from the defaults (as sweep run ids are named), so that runs with different
+    overrides never share a default folder."""
+    from .config import flatten
+
+    base = f"{cfg.backend}-n{cfg.n}-k{cfg.controller.k}-seed{cfg.seed}"
+    now, default = flatten(cfg.to_dict()), flatten(RunConfig().to_dict())
+    leaves = [k.rsplit(".", 1)[-1] for k in default]
+    extra = []
+    for key in sorted(now):
+        leaf = key.rsplit(".", 1)[-1]
+        if leaf in ID_NAMES or now[key] == default.get(key):
+            continue
+        name = {"range": "Dr"}.get(leaf, leaf) if leaves.count(leaf) == 1 else key
+        v = now[key]
+        text = f"{v:g}" if isinstance(v, float) else \
+            json.dumps(v, separators=(",", ":")) if isinstance(v, list) else str(v)
+        extra.append(f"{name}={text}".replace("/", "_").replace(" ", ""))
+    tail = "-".join(extra)
+    if len(tail) > 120:  # a long list of overrides: a stable digest instead
+        tail = "overrides-" + hashlib.sha1(tail.encode()).hexdigest()[:10]
+    return base + (f"-{tail}" if tail else "")
+
+
 def default_out(cfg: RunConfig) -> Path:
-    return Path("runs") / f"{cfg.backend}-n{cfg.n}-k{cfg.controller.k}-seed{cfg.seed}"
+    """The run folder used without --out: ``runs/<run_name(cfg)>``."""
+    return Path("runs") / run_name(cfg)
+
+
+def scale_arena(cfg: RunConfig, density: float) -> RunConfig:
+    """Resize the arena to hold ``cfg.n`` robots at ``density`` per m^2, keeping the
+    paper's 10 : 6 aspect (the benchmark does the same beyond N = 150)."""
+    if not (math.isfinite(density) and density > 0):
+        raise ConfigError(f"parameter 'density' = {density} is not allowed; allowed: robots "
+                          "per m^2 > 0")
+    defaults = RunConfig().arena
+    if (cfg.arena.width, cfg.arena.height) != (defaults.width, defaults.height):
+        raise ConfigError("--density sets the arena size, which is already set "
+                          f"({cfg.arena.width:g} m x {cfg.arena.height:g} m); allowed: one of "
+                          "--density or arena.width/arena.height")
+    area = cfg.n / density
+    cfg.arena.width = round(math.sqrt(area * 10 / 6), 3)
+    cfg.arena.height = round(area / cfg.arena.width, 3)
+    return validate(cfg)
 
 
 # -- commands ------------------------------------------------------------------------------
@@ -61,8 +111,16 @@ def cmd_model(args: argparse.Namespace) -> int:
     from .simulation import initial_poses
     from .world import write_mjcf
 
-    cfg = config_from_args(args)
+    cfg = RunConfig()  # as config_from_args, for the options model takes
+    if args.config:
+        apply_overrides(cfg, load_toml(args.config))
+    apply_overrides(cfg, parse_set(args.set or []))
+    apply_overrides(cfg, {k: v for k, v in (("n", args.n), ("seed", args.seed)) if v is not None})
+    cfg.controller.k = max(1, min(cfg.controller.k, cfg.n - 1))  # K does not shape the world
+    validate(cfg)
     out = Path(args.out)
+    if out.is_dir():
+        raise ConfigError(f"--out '{out}' is a directory; allowed: a file name (FILE.xml)")
     if out.exists() and not args.overwrite:
         raise ConfigError(f"--out '{out}' exists; pass --overwrite to replace it")
     write_mjcf(cfg, initial_poses(cfg), out)
@@ -76,7 +134,9 @@ def _summary(run, out: Path, wall: float) -> str:
     sim_time = cfg.steps * cfg.dt
     lines = [
         f"dwknn run: {cfg.backend} backend, N = {cfg.n}, K = {cfg.controller.k}, "
-        f"{cfg.controller.selection}, {cfg.steps} steps, seed {cfg.seed}",
+        f"{cfg.controller.selection}, {cfg.steps} steps, seed {cfg.seed}, arena "
+        f"{cfg.arena.width:g} m x {cfg.arena.height:g} m ({cfg.n / (cfg.arena.width * cfg.arena.height):.2f}"
+        " robots per m^2)",
         f"  wall time {wall:.1f} s, real-time factor {sim_time / max(wall, 1e-9):.1f}, "
         f"{cfg.n * cfg.steps / max(wall, 1e-9):,.0f} robot-steps/s",
         "  metric        start       end",
@@ -138,6 +198,11 @@ def _run(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
     from .simulation import simulate
 
     cfg = config_from_args(args)
+    if args.density is not None:
+        scale_arena(cfg, args.density)
+        if not args.quiet:
+            print(f"dwknn run: arena scaled to {cfg.arena.width:g} m x {cfg.arena.height:g} m "
+                  f"for N = {cfg.n} at {args.density:g} robots per m^2 (--density)", flush=True)
     out = Path(args.out) if args.out else default_out(cfg)
     check_output_dir(out, args.overwrite)
     video = None
@@ -262,14 +327,22 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("model", help="write the generated MJCF world of N foot-bots")
-    _config_args(p)
+    p.add_argument("--config", metavar="FILE.toml", help="TOML file of parameters (arena, dynamic)")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="override one parameter (repeatable), e.g. --set arena.width=12")
+    p.add_argument("-n", "--robots", type=int, dest="n", help="number of robots N")
+    p.add_argument("--seed", type=int, help="random seed (the initial poses)")
     p.add_argument("--out", required=True, metavar="FILE.xml")
     p.add_argument("--overwrite", action="store_true")
     p.set_defaults(func=cmd_model)
 
     p = sub.add_parser("run", help="run one simulation and write a run folder")
     _config_args(p)
-    p.add_argument("--out", metavar="DIR", help="run folder (default runs/<backend>-n<N>-k<K>-seed<S>)")
+    p.add_argument("--out", metavar="DIR", help="run folder (default runs/<backend>-n<N>-k<K>-"
+                   "seed<S>, then -name=value for each parameter set away from its default)")
+    p.add_argument("--density", type=float, nargs="?", const=PAPER_DENSITY, default=None,
+                   metavar="PER_M2", help="scale the arena (10:6) to hold N robots at this many "
+                   f"per m^2 (bare: the paper's {PAPER_DENSITY:g}, N = 150 in 10 m x 6 m)")
     p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
     p.add_argument("--video", metavar="FILE.mp4|gif", help="render while running")
     p.add_argument("--quiet", action="store_true")

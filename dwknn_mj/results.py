@@ -99,7 +99,18 @@ def commit_folder(tmp: Path, final: Path) -> None:
 def staging_dir(final: Path) -> Path:
     """A hidden folder beside ``final`` on the same file system (for atomic rename)."""
     final.parent.mkdir(parents=True, exist_ok=True)
-    return Path(tempfile.mkdtemp(prefix=f".{final.name}.partial-", dir=final.parent))
+    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.partial-", dir=final.parent))
+    # mkdtemp makes the folder private (0700); the run folder it becomes should have the
+    # permissions any folder the user makes has (0777 less the umask).
+    os.chmod(tmp, 0o777 & ~current_umask())
+    return tmp
+
+
+def current_umask() -> int:
+    """The process's umask (read by setting it and putting it back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def write_run(run, out: str | Path, extra: dict[str, Any] | None = None) -> Path:

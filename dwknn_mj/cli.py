@@ -22,7 +22,7 @@ from .config import (
     BACKENDS,
     ConfigError,
     RunConfig,
-    apply_overrides,
+    apply_sources,
     load_toml,
     parse_set,
     validate,
@@ -42,17 +42,17 @@ def _config_args(p: argparse.ArgumentParser, backend_default: str | None = None)
     p.add_argument("--steps", type=int, help="control steps (0.1 s each)")
     p.add_argument("--seed", type=int, help="random seed")
     p.add_argument("--backend", choices=BACKENDS, default=backend_default)
+    p.add_argument("--controller", metavar="NAME",
+                   help="dwknn (default), knn, gauci, path/to/file.py:Class or package.module:Class")
 
 
 def config_from_args(args: argparse.Namespace) -> RunConfig:
     """Defaults < TOML < --set < explicit flags; validated."""
-    cfg = RunConfig()
-    if getattr(args, "config", None):
-        apply_overrides(cfg, load_toml(args.config))
-    apply_overrides(cfg, parse_set(getattr(args, "set", []) or []))
-    flags = {k: getattr(args, k, None) for k in ("n", "k", "steps", "seed", "backend")}
-    apply_overrides(cfg, {k: v for k, v in flags.items() if v is not None})
-    return validate(cfg)
+    toml = load_toml(args.config) if getattr(args, "config", None) else {}
+    flags = {k: getattr(args, k, None) for k in ("controller", "n", "k", "steps", "seed", "backend")}
+    flags = {k: v for k, v in flags.items() if v is not None}
+    sets = parse_set(getattr(args, "set", []) or [])
+    return validate(apply_sources(RunConfig(), [toml, sets, flags]))
 
 
 PAPER_DENSITY = 150 / 60.0  # robots per m^2: the paper's largest swarm in its 10 m x 6 m arena
@@ -60,18 +60,24 @@ ID_NAMES = {"backend", "n", "k", "seed"}  # always in a run folder's name
 
 
 def run_name(cfg: RunConfig) -> str:
-    """``<backend>-n<N>-k<K>-seed<S>`` plus ``-name=value`` for every other parameter that
-    differs from the defaults (as sweep run ids are named), so that runs with different
-    overrides never share a default folder."""
-    from .config import flatten
+    """The sweep's run id (``<backend>-n<N>[-k<K>]-seed<S>``), prefixed by the controller's
+    name unless it is DW-KNN, plus ``-name=value`` for every other parameter that differs
+    from its default (the controller's own defaults for its parameters), so that runs with
+    different overrides never share a default folder."""
+    from .config import flatten, set_controller
+    from .sweep import run_name as sweep_run_name
 
-    base = f"{cfg.backend}-n{cfg.n}-k{cfg.controller.k}-seed{cfg.seed}"
-    now, default = flatten(cfg.to_dict()), flatten(RunConfig().to_dict())
+    base = sweep_run_name(cfg)
+    if cfg.controller.name != "dwknn":
+        base = f"{cfg.controller.name.replace('/', '_').replace(':', '_')}-{base}"
+    reference = RunConfig()
+    set_controller(reference, cfg.controller.name)
+    now, default = flatten(cfg.to_dict()), flatten(reference.to_dict())
     leaves = [k.rsplit(".", 1)[-1] for k in default]
     extra = []
     for key in sorted(now):
         leaf = key.rsplit(".", 1)[-1]
-        if leaf in ID_NAMES or now[key] == default.get(key):
+        if leaf in ID_NAMES or key == "controller.name" or now[key] == default.get(key):
             continue
         name = {"range": "Dr"}.get(leaf, leaf) if leaves.count(leaf) == 1 else key
         v = now[key]
@@ -111,12 +117,12 @@ def cmd_model(args: argparse.Namespace) -> int:
     from .simulation import initial_poses
     from .world import write_mjcf
 
-    cfg = RunConfig()  # as config_from_args, for the options model takes
-    if args.config:
-        apply_overrides(cfg, load_toml(args.config))
-    apply_overrides(cfg, parse_set(args.set or []))
-    apply_overrides(cfg, {k: v for k, v in (("n", args.n), ("seed", args.seed)) if v is not None})
-    cfg.controller.k = max(1, min(cfg.controller.k, cfg.n - 1))  # K does not shape the world
+    # As config_from_args, for the options that shape the world.
+    toml = load_toml(args.config) if args.config else {}
+    flags = {k: v for k, v in (("n", args.n), ("seed", args.seed)) if v is not None}
+    cfg = apply_sources(RunConfig(), [toml, parse_set(args.set or []), flags])
+    if hasattr(cfg.controller.params, "k"):  # K does not shape the world; keep it valid
+        cfg.controller.params.k = max(1, min(cfg.controller.params.k, cfg.n - 1))
     validate(cfg)
     out = Path(args.out)
     if out.is_dir():
@@ -132,21 +138,25 @@ def _summary(run, out: Path, wall: float) -> str:
     cfg = run.config
     m = run.metrics
     sim_time = cfg.steps * cfg.dt
+    k = getattr(cfg.controller.params, "k", None)
     lines = [
-        f"dwknn run: {cfg.backend} backend, N = {cfg.n}, K = {cfg.controller.k}, "
-        f"{cfg.controller.selection}, {cfg.steps} steps, seed {cfg.seed}, arena "
-        f"{cfg.arena.width:g} m x {cfg.arena.height:g} m ({cfg.n / (cfg.arena.width * cfg.arena.height):.2f}"
-        " robots per m^2)",
+        f"dwknn run: {cfg.backend} backend, controller {cfg.controller.name}, N = {cfg.n}"
+        f"{'' if k is None else f', K = {k}'}, {cfg.steps} steps, seed {cfg.seed}, arena "
+        f"{cfg.arena.width:g} m x {cfg.arena.height:g} m "
+        f"({cfg.n / (cfg.arena.width * cfg.arena.height):.2f} robots per m^2)",
         f"  wall time {wall:.1f} s, real-time factor {sim_time / max(wall, 1e-9):.1f}, "
         f"{cfg.n * cfg.steps / max(wall, 1e-9):,.0f} robot-steps/s",
-        "  metric        start       end",
+        "  metric                start       end",
     ]
-    first = 1 if len(m["step"]) > 1 else 0
-    for key, label in (("fw", "F_w"), ("fag", "F_ag"), ("amde", "AMDE [m]")):
-        start = m[key][first] if key != "fag" else m[key][0]
-        lines.append(f"  {label:<10} {start:8.3f}  {m[key][-1]:8.3f}")
-    lines.append(f"  clusters   {int(m['clusters'][0]):8d}  {int(m['clusters'][-1]):8d}"
-                 f"   (largest holds {100 * m['largest_cluster'][-1]:.0f} % of the robots)")
+    for key, col in m.items():
+        if key == "step":
+            continue
+        defined = np.nonzero(np.isfinite(col))[0]
+        start = col[defined[0]] if len(defined) else float("nan")
+        if np.issubdtype(col.dtype, np.integer):
+            lines.append(f"  {key:<18} {int(start):8d}  {int(col[-1]):8d}")
+        else:
+            lines.append(f"  {key:<18} {start:8.3f}  {col[-1]:8.3f}")
     if run.health.get("slip_samples"):
         lines.append(f"  dynamic: mean wheel slip {100 * run.health['slip_mean']:.2f} %, deepest "
                      f"body penetration {1000 * run.health['max_penetration']:.1f} mm, "
@@ -194,6 +204,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
     from .backends import PhysicsError
+    from .control import ControllerError
     from .results import check_output_dir, write_failure, write_run
     from .simulation import simulate
 
@@ -223,11 +234,12 @@ def _run(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
         stop.check()
         run = simulate(cfg, progress=tick, on_step=video.on_step if video else None)
         stop.check()
-    except PhysicsError as exc:
+    except (PhysicsError, ControllerError) as exc:
         if video:
             video.abort()
-        write_failure(cfg, out, "failed", str(exc))
-        print(f"dwknn run: physics failure: {exc}; recorded in {out}/status.json", file=sys.stderr)
+        what = "physics failure" if isinstance(exc, PhysicsError) else "controller failure"
+        write_failure(cfg, out, "failed", f"{what}: {exc}")
+        print(f"dwknn run: {what}: {exc}; recorded in {out}/status.json", file=sys.stderr)
         return EXIT_PHYSICS
     except (KeyboardInterrupt, _Terminated):
         print("\ndwknn run: interrupted; no results written", file=sys.stderr)

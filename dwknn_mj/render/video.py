@@ -213,9 +213,10 @@ def render_run(run_dir: str | Path, out: str | Path, fps: float = 20.0, every: i
 class LiveVideo:
     """``simulate(..., on_step=video.on_step)`` renders every ``every``-th step.
 
-    The run is not finished, so the colour scale cannot be fitted to it: density runs
-    from 0 to 6 sigma (sigma = 10 / (7 pi h^2), the kernel at zero distance; a robot in a
-    crowd reaches a few sigma), fixed for the whole video.
+    The run is not finished, so the colour scale cannot be fitted to it. Robots are
+    coloured by ``density`` when the controller records it, from 0 to 6 sigma (sigma =
+    10 / (7 pi h^2), the M4 kernel at zero distance; a robot in a crowd reaches a few
+    sigma), fixed for the whole video; links are drawn when it records ``links``.
     """
 
     def __init__(self, cfg: RunConfig, path: str | Path, fps: float = 20.0, every: int = 5,
@@ -223,15 +224,23 @@ class LiveVideo:
         cameras = list(cameras or ["top"])
         check_video_options(width, height, every, fps, 0, cameras)
         self.every = every
-        sigma = 10.0 / (7.0 * math.pi * cfg.controller.h ** 2)
-        scale = ColourScale("density", 0.0, float(nice_ceil_6(sigma)), "m\u207b\u00b2")
-        self.renderer = SwarmRenderer(cfg, width, height, cameras, colour=scale)
+        sigma = 10.0 / (7.0 * math.pi * getattr(cfg.controller, "h", 0.75) ** 2)
+        self.density_scale = ColourScale("density", 0.0, float(nice_ceil_6(sigma)), "m\u207b\u00b2")
+        self.renderer = SwarmRenderer(cfg, width, height, cameras)
         self.writer = VideoWriter(path, fps)
+        self.n = cfg.n
 
-    def on_step(self, step: int, pose: np.ndarray, links: np.ndarray | None = None,
-                density: np.ndarray | None = None) -> None:
-        if step % self.every == 0:
-            self.writer.add(self.renderer.frame(pose, step, links, density))
+    def on_step(self, step: int, pose: np.ndarray, telemetry: dict[str, np.ndarray]) -> None:
+        if step % self.every:
+            return
+        density = telemetry.get(DEFAULT_COLOUR)
+        if density is not None and np.shape(density) != (self.n,):
+            density = None
+        self.renderer.colour = self.density_scale if density is not None else None
+        links = telemetry.get("links")
+        if links is not None and (np.ndim(links) != 2 or len(links) != self.n):
+            links = None
+        self.writer.add(self.renderer.frame(pose, step, links, density))
 
     def close(self) -> None:
         self.renderer.close()

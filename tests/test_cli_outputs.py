@@ -4,6 +4,7 @@ options each command takes, and a benchmark table printed once."""
 import json
 import os
 import stat
+from pathlib import Path
 
 import pytest
 
@@ -16,7 +17,11 @@ def test_default_folder_names_say_what_differs_from_the_defaults():
     assert run_name(apply_overrides(make_config(), {"d0": 0.25})) == "kinematic-n50-k3-seed0-d0=0.25"
     cfg = apply_overrides(make_config(n=20, k=2, seed=4, backend="dynamic"),
                           {"rab.range": 1.0, "controller.selection": "knn", "steps": 300})
-    assert run_name(cfg) == "dynamic-n20-k2-seed4-selection=knn-Dr=1-steps=300"
+    assert run_name(cfg) == "knn-dynamic-n20-k2-seed4-Dr=1-steps=300"
+    # A controller without K: no -k, its own defaults are not "overrides".
+    walk = str(Path(__file__).resolve().parents[1] / "experiments" / "random_walk.py") + ":RandomWalk"
+    name = run_name(make_config(controller=walk))
+    assert name.endswith("random_walk.py_RandomWalk-kinematic-n50-seed0"), name
     boxes = apply_overrides(make_config(), {"obstacles": [[0, 0, 0.5, 0.2]]})
     assert run_name(boxes) == "kinematic-n50-k3-seed0-obstacles=[[0,0,0.5,0.2]]"
     many = apply_overrides(make_config(), {"obstacles": [[x, 0, 0.1, 0.1] for x in range(-4, 5)]})

@@ -280,3 +280,25 @@ def test_no_gl_gives_one_message_saying_what_to_install(monkeypatch):
                         raising=False)
     with pytest.raises(gl.RenderUnavailable, match="libegl1.*libosmesa6"):
         gl.select_gl()
+
+
+@needs_gl
+def test_a_controller_without_links_or_density_renders_plainly(tmp_path):
+    """Nothing DW-KNN-specific is needed: a controller recording neither links nor density
+    renders in one plain colour, live and from its folder."""
+    from dwknn_mj.cli import main
+    from dwknn_mj.render.scene import PLAIN_RGBA
+
+    walk = f"{REPO}/experiments/random_walk.py:RandomWalk"
+    run = tmp_path / "walk"
+    assert main(["run", "-n", "4", "--steps", "6", "--controller", walk, "--out", str(run),
+                 "--video", str(tmp_path / "live.gif"), "--every", "3", "--width", "160",
+                 "--height", "120", "--quiet"]) == 0
+    assert len(iio.mimread(tmp_path / "live.gif")) == 3
+    out = tmp_path / "walk.gif"
+    assert main(["render", str(run), "--out", str(out), "--every", "6", "--width", "160",
+                 "--height", "120", "--quiet"]) == 0
+    frames = iio.mimread(out)
+    assert len(frames) == 2
+    plain = np.array(PLAIN_RGBA[:3]) * 255
+    assert (np.abs(frames[0][..., :3].astype(int) - plain).max(axis=2) < 40).sum() > 4

@@ -224,8 +224,9 @@ class SwarmRenderer:
         s = math.sin(math.radians(-elevation))
         # The rectangle's far-to-near extent foreshortens by sin(elevation); its near
         # edge comes closer, so allow for the depth it spans too.
-        d_x = half_x / tan_h
-        d_y = (half_y * s) / tan_v + half_y * math.cos(math.radians(-elevation))
+        near = half_y * math.cos(math.radians(-elevation))  # the near edge is this much closer
+        d_x = half_x / tan_h + near
+        d_y = (half_y * s) / tan_v + near
         return margin * max(d_x, d_y)
 
     def _pose(self, pose: np.ndarray) -> None:

@@ -161,13 +161,6 @@ class SwarmRenderer:
                           contype=0, conaffinity=0, group=1, mass=0)
         for k in range(len(cfg.arena.obstacles)):
             spec.geom(f"obstacle_{k}").rgba = list(OBSTACLE_RGBA)
-        # Software GL (llvmpipe) on a server is triangle-bound: modest tessellation of the
-        # cylinders (invisible at these sizes); 4x multisampling keeps edges and links clean.
-        q = spec.visual.quality
-        q.offsamples = 4
-        q.numslices = 24
-        q.numstacks = 2
-        q.numquads = 1
         top = spec.camera("top")
         top.proj = mujoco.mjtProjection.mjPROJ_ORTHOGRAPHIC
         aspect = self.tile_w / self.tile_h
@@ -175,6 +168,17 @@ class SwarmRenderer:
         self.extent_y = cfg.arena.height + 2 * (0.05 + MARGIN)
         top.fovy = max(self.extent_y, self.extent_x / aspect)  # ortho: the view's height in m
         top.pos = [0, 0, 5.0]
+        # Software GL (llvmpipe) on a server is bound by triangles and pixels: 4x
+        # multisampling keeps edges and links clean (it doubles frame time, and without it
+        # thin links alias into dashes); cylinders and capsules get 24 facets when a robot is
+        # large on screen, 12 when it is a few pixels wide (the facets are invisible there
+        # and 12 takes 40 % off a frame at N = 500: experiments/render_benchmark.py).
+        robot_px = r_s / (top.fovy / self.tile_h)
+        q = spec.visual.quality
+        q.offsamples = 4
+        q.numslices = 24 if robot_px >= 6 else 12
+        q.numstacks = 2
+        q.numquads = 1
         floor_tex = spec.texture("grid")
         floor_tex.rgb1 = [0.96, 0.96, 0.96]
         floor_tex.rgb2 = [0.92, 0.92, 0.92]

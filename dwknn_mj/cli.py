@@ -246,8 +246,17 @@ def _run(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
         if video:
             video.abort()
         return 130
+    except BaseException:  # anything else: no half-written video either
+        if video:
+            video.abort()
+        raise
     wall = time.perf_counter() - t0
-    write_run(run, out, extra={"wall_time_s": wall})
+    try:
+        write_run(run, out, extra={"wall_time_s": wall})
+    except BaseException:
+        if video:
+            video.abort()
+        raise
     if video:
         video.close()
     if not args.quiet:

@@ -302,3 +302,38 @@ def test_a_controller_without_links_or_density_renders_plainly(tmp_path):
     assert len(frames) == 2
     plain = np.array(PLAIN_RGBA[:3]) * 255
     assert (np.abs(frames[0][..., :3].astype(int) - plain).max(axis=2) < 40).sum() > 4
+
+
+@needs_gl
+@pytest.mark.parametrize("extra, needle", [(["--fps", "inf"], "'fps' = inf"),
+                                           (["--every", "0"], "'every' = 0")])
+def test_bad_live_video_options_stop_the_run_before_it_starts(tmp_path, capsys, extra, needle):
+    from dwknn_mj.cli import main
+
+    assert main(["run", "-n", "4", "-k", "2", "--steps", "3", "--out", str(tmp_path / "r"),
+                 "--video", str(tmp_path / "v.mp4"), *extra]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and needle in err
+    assert list(tmp_path.iterdir()) == []
+
+
+@needs_gl
+def test_a_run_that_fails_leaves_no_partial_live_video(tmp_path, monkeypatch):
+    from dwknn_mj import simulation
+    from dwknn_mj.cli import main
+
+    real = simulation.Simulation.advance
+    calls = []
+
+    def boom(self, action):
+        calls.append(1)
+        if len(calls) == 3:  # after the first frames went into the partial file
+            raise RuntimeError("disk on fire")
+        return real(self, action)
+
+    monkeypatch.setattr(simulation.Simulation, "advance", boom)
+    with pytest.raises(RuntimeError, match="disk on fire"):
+        main(["run", "-n", "4", "-k", "2", "--steps", "3", "--out", str(tmp_path / "r"),
+              "--video", str(tmp_path / "v.mp4"), "--every", "1", "--quiet"])
+    assert len(calls) == 3
+    assert list(tmp_path.iterdir()) == []

@@ -247,8 +247,11 @@ class LiveVideo:
         self.writer.close()
 
     def abort(self) -> None:
-        self.renderer.close()
-        self.writer.abort()
+        """Drop the partial video (idempotent)."""
+        try:
+            self.renderer.close()
+        finally:
+            self.writer.abort()
 
 
 def nice_ceil_6(sigma: float) -> float:

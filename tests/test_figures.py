@@ -61,3 +61,11 @@ def test_existing_figures_are_kept_unless_overwrite(tmp_path, run20, capsys):
     assert main(["figure2", str(run20), "--out", str(tmp_path / "f"), "--colour-by", "mood",
                  "--overwrite"]) == 2
     assert "'mood'" in capsys.readouterr().err
+
+
+def test_an_output_that_is_a_directory_is_refused(tmp_path, run20, capsys):
+    (tmp_path / "figs").mkdir()
+    assert main(["figure2", str(run20), "--out", str(tmp_path / "figs")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "is a directory" in err
+    assert list(tmp_path.iterdir()) == [tmp_path / "figs"] and not any((tmp_path / "figs").iterdir())

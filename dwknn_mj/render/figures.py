@@ -88,6 +88,9 @@ def draw_swarm(ax, cfg: RunConfig, pose: np.ndarray, links: np.ndarray | None = 
 
 
 def _check_out(out: Path, overwrite: bool) -> list[Path]:
+    if out.is_dir():
+        raise ConfigError(f"--out '{out}' is a directory; allowed: a file name prefix "
+                          "(writes PREFIX.png and PREFIX.pdf)")
     paths = [out.with_suffix(ext) if out.suffix in (".png", ".pdf") else Path(f"{out}{ext}")
              for ext in (".png", ".pdf")]
     for p in paths:

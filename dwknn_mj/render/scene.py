@@ -297,7 +297,9 @@ class SwarmRenderer:
 
     def frame(self, pose: np.ndarray, step: int, links: np.ndarray | None = None,
               colour_values: np.ndarray | None = None, trails: int = 0) -> np.ndarray:
-        """One RGB frame (height, width, 3) uint8: header, then a tile per camera."""
+        """One RGB frame (height, width, 3) uint8: header, then a tile per camera.
+
+        ``trails``: how many earlier frames' positions to draw behind the robots, fading."""
         self._pose(pose)
         if self.colour is not None and colour_values is not None:
             self.model.geom_rgba[self.chassis] = self.colour.rgba(colour_values)

@@ -189,6 +189,7 @@ def render_run(run_dir: str | Path, out: str | Path, fps: float = 20.0, every: i
     if link_arr is not None and link_arr.shape[:2] != (steps, n):
         link_arr = None
     frames = range(0, steps, every)
+    trail_frames = math.ceil(trails / every) if trails else 0  # --trails is in steps
     with _StopOnSigterm() as stop:
         r = SwarmRenderer(cfg, width, height, cameras, colour=scale, show_rays=show_rays,
                           labels=labels)
@@ -197,7 +198,7 @@ def render_run(run_dir: str | Path, out: str | Path, fps: float = 20.0, every: i
             for k, t in enumerate(frames, start=1):
                 stop.check()
                 writer.add(r.frame(pose[t], t, None if link_arr is None else link_arr[t],
-                                   None if name is None else run[name][t], trails=trails))
+                                   None if name is None else run[name][t], trails=trail_frames))
                 if progress is not None:
                     progress(k, len(frames))
             stop.check()

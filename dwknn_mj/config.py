@@ -1,6 +1,6 @@
 """Run configuration as plain dataclasses: Table I, the foot-bot, the arena, the run.
 
-Every number a run depends on lives here, with its SPEC default, so that a run folder's
+Every number a run depends on lives here, with its default (docs/model.md), so that a run folder's
 ``config.json`` is the whole story. ``validate`` checks every field and raises
 :class:`ConfigError`, whose message names the parameter, its value and the allowed range.
 Overrides come as ``name=value`` strings (``--set d0=0.25``) or a TOML file; names may be
@@ -24,7 +24,7 @@ class ConfigError(ValueError):
 
 @dataclass(frozen=True)
 class RobotParams:
-    """Foot-bot constants (SPEC section 1). SI units."""
+    """Foot-bot constants (docs/model.md#1-robot-the-foot-bot). SI units."""
 
     body_radius: float = 0.085036758
     body_height: float = 0.146899733
@@ -71,7 +71,7 @@ class ControllerConfig:
 
 @dataclass
 class RabParams:
-    """Range-and-bearing emulator (SPEC section 3)."""
+    """Range-and-bearing emulator (docs/model.md#3-range-and-bearing-rab)."""
 
     range: float = 1.5  # Dr, m, strict: d < range
     noise_std: float = 0.01  # m
@@ -82,7 +82,8 @@ class RabParams:
 
 @dataclass
 class ArenaParams:
-    """The arena (SPEC section 2): a free area centred on the origin, closed by walls."""
+    """The arena: a free area centred on the origin, closed by walls
+    (docs/model.md#2-arena-and-initial-state)."""
 
     width: float = 10.0  # m, along x
     height: float = 6.0  # m, along y
@@ -135,7 +136,8 @@ class RunConfig:
         data = dict(data)
         robot = data.pop("robot", None)
         if robot is not None and robot != dataclasses.asdict(RobotParams()):
-            raise ConfigError("section 'robot' differs from the foot-bot constants (SPEC section 1)")
+            raise ConfigError("section 'robot' differs from the foot-bot constants "
+                              "(docs/model.md#1-robot-the-foot-bot)")
         cfg = cls()
         apply_overrides(cfg, flatten(data))
         return cfg
@@ -244,7 +246,8 @@ def apply_overrides(cfg: RunConfig, overrides: dict[str, Any]) -> RunConfig:
         if name not in index:
             if name.startswith("robot.") or name in {f.name for f in dataclasses.fields(RobotParams)}:
                 raise ConfigError(
-                    f"parameter '{name}' is a foot-bot constant (SPEC section 1) and cannot be set"
+                    f"parameter '{name}' is a foot-bot constant "
+                    "(docs/model.md#1-robot-the-foot-bot) and cannot be set"
                 )
             close = difflib.get_close_matches(name, list(index), n=1, cutoff=0.5)
             hint = f"; did you mean '{close[0]}'?" if close else ""

@@ -1,4 +1,4 @@
-"""Swarm metrics (SPEC section 6), from ground truth poses and the links the robots chose.
+"""Swarm metrics (docs/model.md#6-metrics), from ground truth poses and the links the robots chose.
 
 All functions take true positions (N, 2) and selected links (N, K) (sender ids, -1 where
 fewer than K were heard) for one step; :func:`timeseries` maps them over a whole run.

@@ -1,4 +1,5 @@
-"""Initial poses (SPEC section 2): uniform positions with clearances, uniform headings."""
+"""Initial poses (docs/model.md#2-arena-and-initial-state): uniform positions with
+clearances, uniform headings."""
 
 from __future__ import annotations
 

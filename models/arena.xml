@@ -1,5 +1,5 @@
 <!--
-  The arena (SPEC section 2): a floor and four walls closing a 10 m x 6 m free area,
+  The arena (docs/model.md#2-arena-and-initial-state): a floor and four walls closing a 10 m x 6 m free area,
   centred on the origin. dwknn_mj/world.py resizes the walls to the configured arena and
   attaches the robots; the sizes here are the paper's defaults.
 

@@ -1,5 +1,5 @@
 <!--
-  One foot-bot (SPEC section 1), composed N times into a world by dwknn_mj/world.py.
+  One foot-bot (docs/model.md#1-robot-the-foot-bot), composed N times into a world by dwknn_mj/world.py.
 
   Frame: origin on the floor under the body axis, x forward, y left, z up.
   Dimensions are the ARGoS foot-bot entity's; total mass 1.6 kg

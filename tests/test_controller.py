@@ -1,4 +1,4 @@
-"""Controller maths against values worked by hand (SPEC section 4)."""
+"""Controller maths against values worked by hand (docs/model.md#4-controller-dw-knn)."""
 
 import math
 

@@ -47,10 +47,10 @@ def references():
                  *REPO.glob("experiments/*"), *DOCS.glob("*.md")]:
         if path.is_file():
             for m in pattern.finditer(path.read_text()):
-                yield path.relative_to(REPO), m.group(1), m.group(2)
+                yield str(path.relative_to(REPO)), m.group(1), m.group(2) or ""
 
 
-@pytest.mark.parametrize("where, doc, anchor", sorted(set(references())))
+@pytest.mark.parametrize("where, doc, anchor", sorted(set(references()), key=str))
 def test_every_docs_reference_points_at_a_real_section(where, doc, anchor):
     target = DOCS / doc
     assert target.is_file(), f"{where} refers to docs/{doc}, which does not exist"

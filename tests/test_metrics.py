@@ -1,4 +1,4 @@
-"""Metrics (SPEC section 6) on hand-built configurations."""
+"""Metrics (docs/model.md#6-metrics) on hand-built configurations."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""Initial placement (SPEC section 2)."""
+"""Initial placement (docs/model.md#2-arena-and-initial-state)."""
 
 import numpy as np
 import pytest

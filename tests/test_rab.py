@@ -1,4 +1,4 @@
-"""RAB emulator and payload (SPEC section 3)."""
+"""RAB emulator and payload (docs/model.md#3-range-and-bearing-rab)."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""SPEC section 8: the paper-default case self-organises on both backends."""
+"""docs/model.md#9-expected-behaviour: the paper-default case self-organises on both backends."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""The dynamic backend: MuJoCo rigid-body physics of N foot-bots (SPEC section 7).
+"""The dynamic backend: MuJoCo rigid-body physics of N foot-bots (docs/model.md#7-two-physics-backends).
 
 Wheel rim speeds become velocity-servo targets (rad/s); MuJoCo advances
 ``dt / timestep`` substeps with sensors disabled, then the proximity rays are evaluated

@@ -1,4 +1,4 @@
-"""The kinematic backend: the ideal differential drive (SPEC section 7).
+"""The kinematic backend: the ideal differential drive (docs/model.md#7-two-physics-backends).
 
 Each control step the pose follows the exact arc of the commanded wheel speeds; then
 bodies (discs) that overlap each other, a wall or an obstacle are pushed apart along the

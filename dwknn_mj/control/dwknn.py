@@ -1,4 +1,4 @@
-"""The DW-KNN aggregation controller (SPEC section 4), composed from the pure pieces.
+"""The DW-KNN aggregation controller (docs/model.md#4-controller-dw-knn), composed from the pure pieces.
 
 The only state carried between steps is what a real robot would keep: its own last
 commanded forward speed and, in ``range_rate`` mode, last step's measured ranges.
@@ -23,7 +23,7 @@ from .sph import sph_density
 
 @dataclass
 class DWKNNParams:
-    """DW-KNN controller gains and ranges (Table I, SPEC sections 4 and 5)."""
+    """DW-KNN controller gains and ranges (Table I, docs/model.md#5-parameters-and-experiments)."""
 
     k: int = 3
     v_mode: str = "literal"  # "literal": v_i - v_j; "range_rate": d(d_ij)/dt

@@ -1,4 +1,5 @@
-"""Virtual viscoelastic (Voigt) links and the repulsion primitive (SPEC 4, steps 4-5)."""
+"""Virtual viscoelastic (Voigt) links and the repulsion primitive (III-C and III-D,
+docs/model.md#4-controller-dw-knn)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Motion control: control vector -> wheel rim speeds (SPEC 4, step 6)."""
+"""Motion control: control vector -> wheel rim speeds (docs/model.md#4-controller-dw-knn, III-E)."""
 
 from __future__ import annotations
 

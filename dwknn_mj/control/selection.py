@@ -1,4 +1,5 @@
-"""Neighbour selection: DW-KNN (w = rho_j d_ij) and plain KNN (w = d_ij) (SPEC 4, step 3)."""
+"""Neighbour selection: DW-KNN (w = rho_j d_ij) and plain KNN (w = d_ij) (III-B,
+docs/model.md#4-controller-dw-knn)."""
 
 from __future__ import annotations
 

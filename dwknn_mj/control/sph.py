@@ -1,4 +1,4 @@
-"""SPH density estimate with the M4 cubic spline kernel (SPEC section 4, step 1)."""
+"""SPH density estimate with the M4 cubic spline kernel (docs/model.md#4-controller-dw-knn, III-A)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The 10-byte RAB payload (SPEC section 3), encoded and decoded for real.
+"""The 10-byte RAB payload (docs/model.md#3-range-and-bearing-rab), encoded and decoded for real.
 
 Bytes 0-1: density x 1000 as uint16 (rounded, saturating at 65535).
 Bytes 2-3: forward speed in mm/s as int16 (rounded, saturating).

@@ -1,4 +1,4 @@
-"""Range-and-bearing emulator (SPEC section 3), vectorised over all robots.
+"""Range-and-bearing emulator (docs/model.md#3-range-and-bearing-rab), vectorised over all robots.
 
 Computed from poses alone, so both backends share it. Each step every robot receives one
 message from each other robot that is strictly within range, in line of sight (no other

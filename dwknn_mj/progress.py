@@ -47,6 +47,7 @@ class Progress:
         self.last_line = -float("inf")  # the first call writes a line: the work has started
         self.bar = None
         self.finished = False
+        self.first: tuple[float, int] | None = None  # (time, count) of the first call
 
     def __call__(self, done: int, total: int) -> None:
         if not self.enabled or self.finished:
@@ -75,12 +76,20 @@ class Progress:
         self.stream.flush()
 
     def format_line(self, done: int, total: int, elapsed: float) -> str:
-        """One log line: count, percentage, elapsed and (once estimable) remaining time."""
+        """One log line: count, percentage, elapsed and (once estimable) remaining time.
+
+        The rate is measured from the first call on, so set-up before the first unit of
+        work (a model compile, a GL context) does not inflate the estimate."""
         from tqdm import tqdm
 
-        # tqdm writes "?" for the remaining time until a rate is known.
-        return tqdm.format_meter(done, total, elapsed, prefix=self.label,
-                                 bar_format=LINE_FORMAT.replace("{unit}", self.unit))
+        now = self.t0 + elapsed
+        if self.first is None:
+            self.first = (now, done)
+        t1, d1 = self.first
+        remaining = "?" if done <= d1 else \
+            tqdm.format_interval((now - t1) / (done - d1) * max(total - done, 0))
+        fmt = LINE_FORMAT.replace("{unit}", self.unit).replace("{remaining}", remaining)
+        return tqdm.format_meter(done, total, elapsed, prefix=self.label, bar_format=fmt)
 
     def close(self) -> None:
         """End the bar (a no-op for log lines); later calls report nothing."""

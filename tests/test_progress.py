@@ -43,3 +43,11 @@ def test_terminal_gets_a_redrawn_bar_and_quiet_gets_nothing():
     q(5, 10)
     q(10, 10)
     assert silent.getvalue() == ""
+
+
+def test_remaining_time_is_measured_from_the_first_unit_not_the_set_up():
+    p = Progress("render", stream=io.StringIO(), interval=0.0, unit="frames")
+    first = p.format_line(1, 100, elapsed=50.0)  # 50 s of set-up before the first frame
+    later = p.format_line(11, 100, elapsed=51.0)  # then 10 frames in 1 s: 89 left, 8.9 s
+    assert first.endswith("? left")
+    assert later == "render: 11/100 frames (11 %), 00:51 elapsed, 00:08 left"

@@ -337,3 +337,19 @@ def test_a_run_that_fails_leaves_no_partial_live_video(tmp_path, monkeypatch):
               "--video", str(tmp_path / "v.mp4"), "--every", "1", "--quiet"])
     assert len(calls) == 3
     assert list(tmp_path.iterdir()) == []
+
+
+@needs_gl
+def test_labels_write_each_robots_id_beside_it():
+    from dwknn_mj.render.scene import SwarmRenderer
+
+    cfg = make_config(n=2, k=1, width=3.0, height=2.0)
+    pose = np.array([[-0.8, 0.0, 0.0], [0.8, 0.0, 0.0]])
+    plain = SwarmRenderer(cfg, 640, 480, ["top"]).frame(pose, 0).astype(int)
+    labelled = SwarmRenderer(cfg, 640, 480, ["top"], labels=True).frame(pose, 0).astype(int)
+    r_s = cfg.robot.body_radius
+    for x, y, _ in pose:  # the id sits just above and right of the body
+        row, col = pixel(SwarmRenderer(cfg, 640, 480, ["top"]), x + 1.5 * r_s, y + 1.5 * r_s)
+        box = (slice(row - 12, row + 4), slice(col - 6, col + 14))
+        dark = (labelled[box].mean(axis=2) < 80).sum()
+        assert dark >= 3 and (plain[box].mean(axis=2) < 80).sum() == 0, dark

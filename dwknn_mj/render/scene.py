@@ -362,7 +362,7 @@ class SwarmRenderer:
         pix = self._project(pts)
         im = Image.fromarray(img)
         d = ImageDraw.Draw(im)
-        f = font(max(8, self.fs - 3))
+        f = font(max(9, self.fs - 1))
         off = 0.9 * self.cfg.robot.body_radius / self._pixel_size(self.cameras[0], pose)
         for i, (c, r) in enumerate(pix):
             if 0 <= c < self.tile_w and 0 <= r < self.tile_h:

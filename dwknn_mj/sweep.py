@@ -182,7 +182,7 @@ def run_sweep(grid_file: str | Path, out: str | Path, workers: int | None = None
     Each run checkpoints at ``checkpoint_every``; a run stopped half way continues from its
     checkpoint."""
     from .checkpoint import parse_interval
-    from .cli import Progress
+    from .progress import Progress
 
     parse_interval(checkpoint_every)  # a bad interval is refused before anything runs
 
@@ -211,7 +211,7 @@ def run_sweep(grid_file: str | Path, out: str | Path, workers: int | None = None
     done0 = len(runs) - len(todo)
     if not quiet:
         print(f"sweep: {len(runs)} runs, {done0} already done, {len(todo)} to run", flush=True)
-    progress = Progress("sweep", enabled=None if not quiet else False)
+    progress = Progress("sweep", enabled=None if not quiet else False, unit="runs")
     failed = sum(1 for s in state.values() if s == "failed")
     executor, client = make_executor(workers, scheduler)
     try:

@@ -315,6 +315,8 @@ def _run(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
     except BaseException:  # anything else: no half-written video either
         if video:
             video.abort()
+        if ckp.unfinished(out) is None:  # no checkpoint yet: nothing worth keeping
+            ckp.discard(out)
         raise
     wall = ck.wall() if ck is not None else time.perf_counter() - t0
     extra: dict = {"wall_time_s": wall}

@@ -104,6 +104,29 @@ def cmd_model(args: argparse.Namespace) -> int:
     return 0
 
 
+def _metric_rows(columns: dict[str, np.ndarray]) -> list[tuple[str, str, str, str]]:
+    """(name, start, end, mean over steps) per metrics column, as text: start is the first
+    step where the metric is defined (F_w and AMDE have none at step 0)."""
+    def fmt(x: float, integer: bool) -> str:
+        if not np.isfinite(x):
+            return "nan"
+        if integer:
+            return f"{int(x):d}"
+        return f"{x:.1f}" if abs(x) >= 1000 else f"{x:.3f}"
+
+    rows = []
+    for key, col in columns.items():
+        if key == "step":
+            continue
+        col = np.asarray(col)
+        integer = np.issubdtype(col.dtype, np.integer)
+        defined = col[np.isfinite(col)]
+        start = defined[0] if len(defined) else np.nan
+        mean = float(np.mean(defined)) if len(defined) else np.nan
+        rows.append((key, fmt(start, integer), fmt(col[-1], integer), fmt(mean, False)))
+    return rows
+
+
 def _summary(run, out: Path, wall: float) -> str:
     cfg = run.config
     m = run.metrics
@@ -114,17 +137,9 @@ def _summary(run, out: Path, wall: float) -> str:
         f"{'' if k is None else f', K = {k}'}, {cfg.steps} steps, seed {cfg.seed}",
         f"  wall time {wall:.1f} s, real-time factor {sim_time / max(wall, 1e-9):.1f}, "
         f"{cfg.n * cfg.steps / max(wall, 1e-9):,.0f} robot-steps/s",
-        "  metric                start       end",
+        f"  {'metric':<18} {'start':>9} {'end':>9} {'mean':>9}",
     ]
-    for key, col in m.items():
-        if key == "step":
-            continue
-        defined = np.nonzero(np.isfinite(col))[0]
-        start = col[defined[0]] if len(defined) else float("nan")
-        if np.issubdtype(col.dtype, np.integer):
-            lines.append(f"  {key:<18} {int(start):8d}  {int(col[-1]):8d}")
-        else:
-            lines.append(f"  {key:<18} {start:8.3f}  {col[-1]:8.3f}")
+    lines += [f"  {key:<18} {a:>9} {b:>9} {c:>9}" for key, a, b, c in _metric_rows(m)]
     if run.health.get("slip_samples"):
         lines.append(f"  dynamic: mean wheel slip {100 * run.health['slip_mean']:.2f} %, deepest "
                      f"body penetration {1000 * run.health['max_penetration']:.1f} mm, "
@@ -173,6 +188,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
     from .backends import PhysicsError
     from .control import ControllerError
+    from .metrics import MetricError
     from .results import check_output_dir, write_failure, write_run
     from .simulation import simulate
 
@@ -197,10 +213,11 @@ def _run(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
         stop.check()
         run = simulate(cfg, progress=tick, on_step=video.on_step if video else None)
         stop.check()
-    except (PhysicsError, ControllerError) as exc:
+    except (PhysicsError, ControllerError, MetricError) as exc:
         if video:
             video.abort()
-        what = "physics failure" if isinstance(exc, PhysicsError) else "controller failure"
+        what = ("physics failure" if isinstance(exc, PhysicsError) else "controller failure"
+                if isinstance(exc, ControllerError) else "metric failure")
         write_failure(cfg, out, "failed", f"{what}: {exc}")
         print(f"dwknn run: {what}: {exc}; recorded in {out}/status.json", file=sys.stderr)
         return EXIT_PHYSICS

@@ -105,6 +105,21 @@ class DynamicParams:
 
 
 @dataclass
+class MetricsParams:
+    """What metrics.csv holds beyond the built-in columns, and how clusters are counted."""
+
+    # m: robots whose centres are this close (or closer) are in one cluster. Two touching
+    # foot-bots sit 2 r_s = 0.170 m apart; the 3 cm beyond that (a sixth of a body)
+    # absorbs contact jitter and robots pressing into a cluster without touching, while
+    # staying under the 0.26 m or more that DW-KNN's repulsion (L0 = 0.1 m) and links
+    # (d0 = 0.3 m) keep between robots: set it to about 0.4 m to count DW-KNN's lattices.
+    cluster_distance: float = 0.20
+    # The user's metric functions: "path/to/file.py:func", "package.module:func" or the
+    # name of an installed entry point (group "dwknn_mj.metrics"); see dwknn_mj.metrics.
+    extra: list[str] = field(default_factory=list)
+
+
+@dataclass
 class RunConfig:
     """Everything a run needs. ``n``, ``steps``, ``seed`` and ``backend`` are the usual knobs."""
 
@@ -117,6 +132,7 @@ class RunConfig:
     rab: RabParams = field(default_factory=RabParams)
     arena: ArenaParams = field(default_factory=ArenaParams)
     dynamic: DynamicParams = field(default_factory=DynamicParams)
+    metrics: MetricsParams = field(default_factory=MetricsParams)
     robot: RobotParams = field(default_factory=RobotParams)
 
     def to_dict(self) -> dict[str, Any]:
@@ -142,7 +158,8 @@ class RunConfig:
 
 
 BACKENDS = ("kinematic", "dynamic")
-_SECTIONS = ("controller", "rab", "arena", "dynamic")  # robot constants are not overridable
+# Settable sections (robot constants are not overridable).
+_SECTIONS = ("controller", "rab", "arena", "dynamic", "metrics")
 # Names that choose the controller (``selection`` is the name it had before controllers
 # were plug-ins, when DW-KNN and KNN were one controller).
 _CONTROLLER_NAME_KEYS = ("controller", "controller.name", "run.controller", "selection",
@@ -343,6 +360,11 @@ def validate(cfg: RunConfig) -> RunConfig:
     _check(d.proximity in ("raycast", "rangefinder"), "proximity", d.proximity,
            "'raycast' or 'rangefinder'")
     _check(0 < d.tilt_limit_deg < 90, "tilt_limit_deg", d.tilt_limit_deg, "0 < value < 90")
+
+    from .metrics.plugins import check_extra
+
+    _finite_pos("cluster_distance", cfg.metrics.cluster_distance)
+    check_extra(cfg.metrics.extra)
     return cfg
 
 

@@ -1,8 +1,9 @@
 """Run folders on disk, written atomically.
 
 A run folder holds ``config.json`` (every resolved parameter, seed, backend, versions),
-``metrics.csv`` (``step,fw,fag,amde,clusters,largest_cluster``), ``trajectory.npz``
-(``pose``, ``links``, ``density``, ``speed``) and ``status.json``. Everything is first
+``metrics.csv`` (``step``, then whatever columns the run's metrics gave, in their order:
+see :mod:`dwknn_mj.metrics`), ``trajectory.npz`` (``pose``, the controller's telemetry,
+the loop's ``ground_speed`` and ``contacts``) and ``status.json``. Everything is first
 written into a hidden sibling folder and then renamed into place, so a folder under the
 final name is always whole; an interrupted or failed run leaves at most a folder whose
 ``status.json`` says ``incomplete`` or ``failed`` and holds no metrics.

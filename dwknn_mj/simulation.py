@@ -27,8 +27,9 @@ from .sensing.rab import RabEmulator, step_rng
 
 PLACEMENT_STREAM = 0x504C_4143  # "PLAC"
 CONTROLLER_STREAM = 0x4354_524C  # "CTRL"
-# Arrays the loop itself records; telemetry may not take these names.
-LOOP_ARRAYS = ("pose", "ground_speed")
+# Arrays the loop itself records; telemetry may not take these names. ``contacts`` (S+1,)
+# is the backend's per-step body contact count, where the backend reports one.
+LOOP_ARRAYS = ("pose", "ground_speed", "contacts")
 
 
 @dataclass
@@ -37,7 +38,8 @@ class Run:
 
     pose       (S+1, N, 3) x, y, yaw sensed at each step
     telemetry  what the loop and the controller recorded, each (S+1, N, ...): the loop's
-               ``ground_speed`` (measured forward speed, m/s), and the controller's own
+               ``ground_speed`` (measured forward speed, m/s) and ``contacts`` (S+1,) (body
+               contacts the backend reported per step), and the controller's own
                (DW-KNN: ``links`` (S+1, N, K) neighbour ids, -1 where fewer than K;
                ``density`` (S+1, N); ``speed`` (S+1, N) commanded forward speed)
     metrics    columns of metrics.csv, each (S+1,)
@@ -98,6 +100,7 @@ class Simulation:
             check_controller_class(type(controller), type(controller).__name__)
         self.controller = controller
         self.name = getattr(controller, "name", "") or type(controller).__name__
+        metrics.check_controller_metrics(controller, self.name)
         try:
             self.requires = controller.requires()
         except Exception as exc:
@@ -145,6 +148,8 @@ class Simulation:
         steps = cfg.steps
         self.pose = np.empty((steps + 1, n, 3))
         self.telemetry: dict[str, np.ndarray] = {"ground_speed": np.empty((steps + 1, n))}
+        if "contacts" in self.state.info:
+            self.telemetry["contacts"] = np.zeros(steps + 1, dtype=np.int64)
         self.last_wheels = np.zeros((n, 2))
         self.step_index = 0
         return self._observe(count_rays=False)
@@ -188,6 +193,8 @@ class Simulation:
             self.timing["rab"] += time.perf_counter() - t0
         self.pose[step] = self.state.pose
         self.telemetry["ground_speed"][step] = self.state.speed
+        if "contacts" in self.telemetry:
+            self.telemetry["contacts"][step] = self.state.info.get("contacts", 0)
         self._record(action.telemetry, step)
         self.step_index += 1
         if step >= cfg.steps:
@@ -271,7 +278,7 @@ class Simulation:
         t = dict(self.timing)
         t["physics"] -= t["proximity"]
         t0 = time.perf_counter()
-        series = metrics.timeseries(self.pose, self.telemetry, self.cfg)
+        series = metrics.timeseries(self.pose, self.telemetry, self.cfg, self.controller)
         t["metrics"] = time.perf_counter() - t0
         health = dict(self.health)
         if health["slip_samples"]:

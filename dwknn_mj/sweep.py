@@ -104,6 +104,7 @@ def run_one(run_dir: str, overrides: dict[str, Any]) -> tuple[str, str, float]:
     """Worker: one run into ``run_dir`` (atomic). Returns (dir, status, wall seconds)."""
     from .backends import PhysicsError
     from .control import ControllerError
+    from .metrics import MetricError
     from .results import write_failure, write_run
     from .simulation import simulate
 
@@ -111,7 +112,7 @@ def run_one(run_dir: str, overrides: dict[str, Any]) -> tuple[str, str, float]:
     t0 = time.perf_counter()
     try:
         run = simulate(cfg)
-    except (PhysicsError, ControllerError) as exc:
+    except (PhysicsError, ControllerError, MetricError) as exc:
         write_failure(cfg, run_dir, "failed", str(exc))
         return run_dir, "failed", time.perf_counter() - t0
     wall = time.perf_counter() - t0

@@ -27,8 +27,9 @@ def test_run_writes_the_documented_files(tmp_path):
     assert meta["config"]["controller"]["d0"] == 0.25 and meta["config"]["seed"] == 3
     assert {"mujoco", "numpy", "dwknn_mj"} <= set(meta["versions"])
     rows = list(csv.reader(open(out / "metrics.csv")))
-    assert rows[0] == ["step", "fw", "fag", "amde", "clusters", "largest_cluster"]
-    assert len(rows) == 32 and rows[1][1] == "nan" and rows[1][3] == "nan"
+    assert rows[0] == ["step", "clusters", "largest_cluster", "dispersion", "fag", "mean_speed",
+                       "contacts", "fw", "amde", "link_clusters", "link_largest"]
+    assert len(rows) == 32 and rows[1][7] == "nan" and rows[1][8] == "nan"
     r = load_run(out)
     assert r["pose"].shape == (31, 12, 3) and r["links"].shape == (31, 12, 2)
     assert np.all(r["links"][0] == -1) and np.all(r["links"][1:] >= -1)

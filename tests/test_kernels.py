@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from dwknn_mj import kernels, metrics
+from dwknn_mj import kernels
 from dwknn_mj.config import RabParams
 from dwknn_mj.geometry import arena_boxes, proximity
 from dwknn_mj.sensing.rab import RabEmulator
@@ -53,23 +53,6 @@ def test_proximity_rays():
     assert np.array_equal(np.isinf(a), np.isinf(b))
     assert np.allclose(a[np.isfinite(a)], b[np.isfinite(b)], atol=1e-12)
     assert np.isfinite(a).sum() > 100
-
-
-def test_density_and_clusters():
-    pose = crowd(70, 5)
-    assert np.allclose(metrics.true_density(pose[:, :2], 0.75),
-                       metrics.true_density_numpy(pose[:, :2], 0.75), atol=1e-12)
-    rng = np.random.default_rng(0)
-    links = rng.integers(-1, 70, (70, 2))
-    links[links == np.arange(70)[:, None]] = -1
-    links[:30] = -1
-    assert metrics.clusters(links) == metrics.clusters_numpy(links)
-    a, e = kernels.link_metrics(pose[:, 0].copy(), pose[:, 1].copy(), links.astype(np.int64), 0.75,
-                                0.3)
-    assert a == pytest.approx(metrics.awd(pose[:, :2], links, 0.75), rel=1e-12)
-    assert e == pytest.approx(metrics.amde(pose[:, :2], links, 0.3), rel=1e-12)
-    assert np.isnan(kernels.link_metrics(pose[:, 0].copy(), pose[:, 1].copy(),
-                                         np.full((70, 2), -1, np.int64), 0.75, 0.3)[0])
 
 
 def test_overlap_resolution_matches_numpy():

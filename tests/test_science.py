@@ -17,4 +17,6 @@ def test_paper_default_case_aggregates_locally(backend):
     late = m["fw"][1500:]
     assert np.ptp(late) < 0.03  # levels off
     assert np.all(m["fag"] < 0.2)  # many small aggregates, not one cluster
-    assert m["clusters"][-1] > 1
+    assert m["link_clusters"][-1] > 1  # components of the link graph
+    # Links hold robots about d0 apart, never touching: no robot shares a geometric cluster.
+    assert m["clusters"][-1] == 50 and m["largest_cluster"][-1] == pytest.approx(1 / 50)

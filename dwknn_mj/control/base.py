@@ -96,8 +96,8 @@ class NoParams:
 
 
 class Controller:
-    """Base class of controllers; subclass it, set ``name`` and ``Params``, implement
-    ``requires``, ``reset`` and ``step``.
+    """Base class of controllers; subclass it, set ``name`` and ``Params`` (and
+    ``metrics``, if it has its own), implement ``requires``, ``reset`` and ``step``.
 
     ``params`` is an instance of ``Params`` (validated), ``robot`` the robot's constants,
     ``dt`` the control step in seconds.
@@ -105,6 +105,10 @@ class Controller:
 
     name: ClassVar[str] = ""
     Params: ClassVar[type] = NoParams
+    # The controller's own metrics.csv columns: functions (pose, telemetry, cfg) ->
+    # {column: (S+1,) array}, given the run's config with this controller's parameters
+    # (see dwknn_mj.metrics; DW-KNN's F_w and AMDE are in control/dwknn_metrics.py).
+    metrics: ClassVar[tuple] = ()
 
     def __init__(self, params: Any, robot: RobotParams, dt: float):
         self.params = params

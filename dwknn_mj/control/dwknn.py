@@ -16,6 +16,7 @@ from .. import kernels
 from ..config import ConfigError, RobotParams, require
 from ..sensing import payload as pl
 from .base import Action, Controller, Observation, Requirements
+from .dwknn_metrics import link_metrics
 from .links import link_vector, repulsion_vector
 from .motion import wheel_speeds
 from .selection import dwknn_weights, select_k
@@ -51,6 +52,7 @@ class DWKNNController(Controller):
 
     name = "dwknn"
     Params = DWKNNParams
+    metrics = (link_metrics,)  # fw, amde, link_clusters, link_largest from the links
     selection = "dwknn"  # w_ij = rho_j d_ij; the knn subclass uses w_ij = d_ij
 
     def __init__(self, params: DWKNNParams, robot: RobotParams, dt: float):

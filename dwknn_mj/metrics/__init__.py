@@ -1,0 +1,109 @@
+"""Metrics: the columns of metrics.csv, each (S+1,), from ground truth and telemetry.
+
+Every column comes from a metric function ``f(pose, telemetry, cfg) -> {column: (S+1,)
+array}`` (see :mod:`.plugins`), from three sources, in this column order after ``step``:
+
+1. generic, for every run and controller (:mod:`.geometric`): ``clusters``,
+   ``largest_cluster``, ``dispersion``, ``fag``, ``mean_speed``, ``contacts``;
+2. the controller's own, the functions in its class attribute ``metrics`` (DW-KNN:
+   ``fw``, ``amde``, ``link_clusters``, ``link_largest`` from
+   :mod:`dwknn_mj.control.dwknn_metrics`), given the run's config with the controller's
+   own parameters;
+3. the user's, named in ``[metrics] extra`` (files, modules, installed entry points).
+
+Nothing here knows any controller: a controller that records no ``links`` simply has no
+DW-KNN columns. A column name may come from one source only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from ..config import ConfigError
+from .geometric import COLUMNS as GENERIC_COLUMNS
+from .geometric import clusters_numpy, dispersion, fag, fag_series, generic_metrics
+from .plugins import (
+    ENTRY_POINT_GROUP,
+    MetricError,
+    MetricFn,
+    available,
+    call_metric,
+    check_extra,
+    check_metric_function,
+    load_metric,
+)
+
+__all__ = ["ENTRY_POINT_GROUP", "GENERIC_COLUMNS", "MetricError", "MetricFn", "available",
+           "check_controller_metrics", "check_extra", "clusters_numpy", "controller_metrics",
+           "dispersion", "fag", "fag_series", "generic_metrics", "load_metric", "timeseries"]
+
+
+def controller_metrics(controller: Any) -> tuple[MetricFn, ...]:
+    """The metric functions a controller (class or instance) declares in ``metrics``."""
+    fns = getattr(controller, "metrics", ())
+    return tuple(fns) if isinstance(fns, (tuple, list)) else (fns,)
+
+
+def check_controller_metrics(controller: Any, name: str) -> None:
+    """Refuse, before the run, a controller whose ``metrics`` are not metric functions."""
+    fns = getattr(controller, "metrics", ())
+    if not isinstance(fns, (tuple, list)):
+        raise ConfigError(f"controller '{name}': 'metrics' must be a tuple of functions "
+                          f"(pose, telemetry, cfg) -> columns, not {type(fns).__name__}")
+    for k, fn in enumerate(fns):
+        check_metric_function(fn, f"controller '{name}' metric "
+                                  f"'{getattr(fn, '__name__', k)}'")
+
+
+def _with_controller_params(cfg: Any, controller: Any) -> Any:
+    """``cfg`` as the controller ran: its own parameters where an instance carries others
+    than the config's (``simulate(cfg, controller=...)``)."""
+    params = None if isinstance(controller, type) else getattr(controller, "params", None)
+    if params is None or params is cfg.controller.params:
+        return cfg
+    name = getattr(controller, "name", "") or cfg.controller.name
+    return dataclasses.replace(cfg, controller=type(cfg.controller)(name=name, params=params))
+
+
+def _read_only(arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    views = {}
+    for key, value in arrays.items():
+        v = np.asarray(value).view()
+        v.flags.writeable = False
+        views[key] = v
+    return views
+
+
+def timeseries(pose: np.ndarray, telemetry: dict[str, np.ndarray], cfg: Any,
+               controller: Any = None) -> dict[str, np.ndarray]:
+    """Every metrics.csv column for a run: ``step``, generic, the controller's, the user's.
+
+    ``pose`` (S+1, N, 3); ``telemetry`` as recorded (loop and controller arrays);
+    ``controller`` the class or instance that ran (default: the configured one). Raises
+    :class:`MetricError` when a metric fails or returns something unusable.
+    """
+    if controller is None:
+        from ..control.registry import load_controller
+
+        controller = load_controller(cfg.controller.name)
+    pose_ro = _read_only({"pose": pose})["pose"]
+    tele_ro = _read_only(telemetry)
+    out: dict[str, np.ndarray] = {"step": np.arange(len(pose))}
+    taken = {"step": "the step index"}
+
+    def add(fn: MetricFn, label: str, run_cfg: Any) -> None:
+        cols = call_metric(fn, label, pose_ro, tele_ro, run_cfg, taken)
+        out.update(cols)
+        taken.update(dict.fromkeys(cols, label))
+
+    add(generic_metrics, "the generic metrics", cfg)
+    name = getattr(controller, "name", "") or cfg.controller.name
+    own_cfg = _with_controller_params(cfg, controller)
+    for fn in controller_metrics(controller):
+        add(fn, f"controller '{name}' metric '{getattr(fn, '__name__', fn)}'", own_cfg)
+    for spec in cfg.metrics.extra:
+        add(load_metric(spec), f"metric '{spec}'", cfg)
+    return out

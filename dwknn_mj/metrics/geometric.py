@@ -31,7 +31,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from ..kernels import _cell_grid, njit
+from .._jit import njit
+from ..kernels import _cell_grid
 
 COLUMNS = ("clusters", "largest_cluster", "dispersion", "fag", "mean_speed", "contacts")
 

@@ -37,4 +37,4 @@ if __name__ == "__main__":
     print(f"  wheel slip: mean {100 * h.get('slip_mean', 0):.2f} %, max {100 * h['slip_max']:.1f} %"
           f" over {h['slip_samples']} robot-steps with |v| > 0.01 m/s")
     print(f"  final metrics: F_w {m['fw'][-1]:.3f}, F_ag {m['fag'][-1]:.3f}, AMDE "
-          f"{m['amde'][-1]:.3f} m, {m['clusters'][-1]} clusters")
+          f"{m['amde'][-1]:.3f} m, {m['link_clusters'][-1]} link-graph clusters")

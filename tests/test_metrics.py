@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from dwknn_mj import make_config
+from dwknn_mj import make_config, metrics
 from dwknn_mj.config import ConfigError
 from dwknn_mj.control import Action, Controller, DWKNNController, DWKNNParams
 from dwknn_mj.control import dwknn_metrics as dm
@@ -238,3 +238,19 @@ def test_metrics_csv_order_generic_controller_user(tmp_path):
 
     r = load_run(out)
     assert np.array_equal(r["metrics"]["x_width"], np.ptp(r["pose"][:, :, 0], axis=1))
+
+
+def test_every_built_in_metric_is_a_function_of_one_step():
+    # The loop may compute metrics a block of steps at a time (checkpoints): blocks must
+    # give the same columns as the whole run.
+    cfg = make_config(n=12, k=2, steps=25, seed=6, backend="dynamic")
+    run = simulate(cfg)
+    whole = metrics.timeseries(run.pose, run.telemetry, cfg)
+    assert list(whole) == list(run.metrics) == ["step", *GENERIC, *DWKNN]
+    cut = 11
+    head = metrics.timeseries(run.pose[:cut], {k: v[:cut] for k, v in run.telemetry.items()}, cfg)
+    tail = metrics.timeseries(run.pose[cut:], {k: v[cut:] for k, v in run.telemetry.items()}, cfg)
+    for name in [*GENERIC, *DWKNN]:
+        joined = np.concatenate([head[name], tail[name]])
+        assert np.array_equal(joined, whole[name], equal_nan=True), name
+        assert np.array_equal(whole[name], run.metrics[name], equal_nan=True), name

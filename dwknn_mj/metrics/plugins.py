@@ -7,6 +7,12 @@ run's :class:`~dwknn_mj.config.RunConfig`. Both arrays are read-only. Values are
 (integer, float or bool); NaN marks a step where the metric is undefined (as F_w at
 step 0) and is allowed, an infinite value is refused as the sign of a bug.
 
+Row t must depend on step t alone (``pose[t]``, each ``telemetry[name][t]``), as every
+built-in metric does: the loop is free to compute metrics a block of steps at a time
+(checkpointed runs do), so ``len(pose)`` is the number of rows asked for, not always S+1.
+A quantity over time (a running mean, a first-passage step) belongs in the analysis of
+metrics.csv, not in a metric.
+
 ``[metrics] extra`` (or ``--set 'metrics.extra=["..."]'``) lists them, each one of
 
 - ``path/to/file.py:function``: a function in a Python file (relative to the current

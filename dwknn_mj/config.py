@@ -109,11 +109,11 @@ class MetricsParams:
     """What metrics.csv holds beyond the built-in columns, and how clusters are counted."""
 
     # m: robots whose centres are this close (or closer) are in one cluster. Two touching
-    # foot-bots sit 2 r_s = 0.170 m apart; the 3 cm beyond that (a sixth of a body)
-    # absorbs contact jitter and robots pressing into a cluster without touching, while
-    # staying under the 0.26 m or more that DW-KNN's repulsion (L0 = 0.1 m) and links
-    # (d0 = 0.3 m) keep between robots: set it to about 0.4 m to count DW-KNN's lattices.
-    cluster_distance: float = 0.20
+    # foot-bots sit 2 r_s = 0.170 m apart; 0.22 m (bodies up to 5 cm apart) also takes in
+    # the robots turning on the spot at a cluster's rim, not quite touching, while staying
+    # under the 0.26 m or more that DW-KNN's repulsion (L0 = 0.1 m) and links (d0 = 0.3 m)
+    # keep between robots: set it to about 0.4 m to count DW-KNN's lattices as clusters.
+    cluster_distance: float = 0.22
     # The user's metric functions: "path/to/file.py:func", "package.module:func" or the
     # name of an installed entry point (group "dwknn_mj.metrics"); see dwknn_mj.metrics.
     extra: list[str] = field(default_factory=list)

@@ -139,9 +139,14 @@ def test_clusters_chain_within_the_distance_and_a_gap_beyond():
 
 def test_cluster_distance_is_the_config_parameter():
     pose = place(0.0, 0.3, 0.6)
-    assert geo.generic_metrics(pose, {}, make_config(n=3, k=1))["clusters"].tolist() == [3]  # 0.2 m
+    assert geo.generic_metrics(pose, {}, make_config(n=3, k=1))["clusters"].tolist() == [3]  # 0.22
     cfg = make_config(n=3, k=1, overrides={"metrics.cluster_distance": 0.4})
     assert geo.generic_metrics(pose, {}, cfg)["clusters"].tolist() == [1]
+    # The default: touching bodies, and bodies 4 cm apart, are one cluster; 6 cm apart not.
+    pose = place(0.0, 2 * R_S, 4 * R_S + 0.04, 6 * R_S + 0.10)
+    cfg = make_config(n=4, k=1)
+    assert cfg.metrics.cluster_distance == 0.22
+    assert geo.generic_metrics(pose, {}, cfg)["clusters"].tolist() == [2]
 
 
 @pytest.mark.parametrize("dist", [0.17, 0.2, 0.35, 0.8])

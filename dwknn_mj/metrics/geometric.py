@@ -3,8 +3,9 @@
 Columns, each (S+1,), row t from the poses sensed at step t:
 
 ``clusters``         clusters of robots whose centres lie within ``cfg.metrics.cluster_distance``
-                     of each other (chained: a robot within the distance of any member
-                     joins); a lone robot is a cluster of one
+                     (default 0.22 m, bodies less than 5 cm apart) of each other, chained:
+                     a robot within the distance of any member joins; a lone robot is a
+                     cluster of one
 ``largest_cluster``  share of the robots in the largest of them (Gauci et al. 2014's
                      aggregation measure; 1 = one cluster)
 ``dispersion``       Gauci et al. 2014's second moment about the centroid,

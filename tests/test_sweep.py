@@ -107,7 +107,7 @@ def test_plots_and_reports_match_the_run_files(tmp_path, grid):
 
     def last_amde(sel, seed):
         f = out / "runs" / f"kinematic-n12-k3-seed{seed}-controller={sel}" / "metrics.csv"
-        return float(list(csv.reader(open(f)))[-1][3])
+        return float(list(csv.DictReader(open(f)))[-1]["amde"])
 
     diff = np.array([last_amde("knn", s) - last_amde("dwknn", s) for s in range(3)])
     assert float(row["mean_diff"]) == pytest.approx(diff.mean(), abs=1e-12)

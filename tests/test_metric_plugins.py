@@ -33,6 +33,9 @@ def undefined_first(pose, telemetry, cfg):
 def wrong_shape(pose, telemetry, cfg):
     return {"bad": np.zeros((len(pose), 2))}
 
+def fickle(pose, telemetry, cfg):
+    return {"early": np.zeros(len(pose))} if len(pose) > 3 else {"late": np.zeros(len(pose))}
+
 def not_a_dict(pose, telemetry, cfg):
     return [1, 2, 3]
 
@@ -153,7 +156,7 @@ def test_extra_must_be_a_list_of_distinct_names(user_file):
 
 
 @pytest.mark.parametrize("func, needle", [
-    ("wrong_shape", "column 'bad' has shape (5, 2); expected (S+1,) = (5,)"),
+    ("wrong_shape", "column 'bad' has shape (5, 2); expected (5,), one value per step"),
     ("not_a_dict", "returned list; expected a dict"),
     ("raises", "raised ZeroDivisionError: oops"),
     ("infinite", "column 'blows_up' is infinite at step 3; NaN (undefined) is allowed"),
@@ -170,6 +173,15 @@ def test_a_metric_that_fails_after_the_run_is_a_clean_failure(tmp_path, user_fil
         timeseries(pose, {}, cfg)
     assert needle in str(exc.value)
     assert np.array_equal(pose, keep)
+
+
+def test_a_metric_must_give_the_same_columns_at_every_step(user_file, monkeypatch):
+    import dwknn_mj.metrics as m
+
+    monkeypatch.setattr(m, "BLOCK_STEPS", 4)  # steps 0-3, then 4
+    cfg = make_config(n=6, k=2, steps=4, overrides={"metrics.extra": json.dumps([f"{user_file}:fickle"])})
+    with pytest.raises(MetricError, match=r"changed at step 4: \['late'\] from there on, \['early'\] before"):
+        timeseries(np.zeros((5, 6, 3)), {}, cfg)
 
 
 def test_cli_reports_a_failing_metric_with_exit_3_and_no_metrics(tmp_path, user_file):

@@ -245,7 +245,7 @@ def test_metrics_csv_order_generic_controller_user(tmp_path):
     assert np.array_equal(r["metrics"]["x_width"], np.ptp(r["pose"][:, :, 0], axis=1))
 
 
-def test_every_built_in_metric_is_a_function_of_one_step():
+def test_every_built_in_metric_is_a_function_of_one_step(monkeypatch):
     # The loop may compute metrics a block of steps at a time (checkpoints): blocks must
     # give the same columns as the whole run.
     cfg = make_config(n=12, k=2, steps=25, seed=6, backend="dynamic")
@@ -255,7 +255,11 @@ def test_every_built_in_metric_is_a_function_of_one_step():
     cut = 11
     head = metrics.timeseries(run.pose[:cut], {k: v[:cut] for k, v in run.telemetry.items()}, cfg)
     tail = metrics.timeseries(run.pose[cut:], {k: v[cut:] for k, v in run.telemetry.items()}, cfg)
+    monkeypatch.setattr(metrics, "BLOCK_STEPS", 4)  # what the run does, 4 steps at a time
+    blocks = metrics.timeseries(run.pose, run.telemetry, cfg)
     for name in [*GENERIC, *DWKNN]:
         joined = np.concatenate([head[name], tail[name]])
         assert np.array_equal(joined, whole[name], equal_nan=True), name
         assert np.array_equal(whole[name], run.metrics[name], equal_nan=True), name
+        assert np.array_equal(blocks[name], whole[name], equal_nan=True), name
+        assert blocks[name].dtype == whole[name].dtype

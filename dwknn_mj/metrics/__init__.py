@@ -41,6 +41,13 @@ __all__ = ["ENTRY_POINT_GROUP", "GENERIC_COLUMNS", "MetricError", "MetricFn", "a
            "dispersion", "fag", "fag_series", "generic_metrics", "load_metric", "timeseries"]
 
 
+# Metrics are computed this many steps at a time: every metric is a function of one step,
+# so the columns are the same, and the temporaries of a long, large run stay small (at
+# N = 1000 a whole-run (S+1, N) array is 16 MB per float; the vectorised metrics hold
+# several at once).
+BLOCK_STEPS = 256
+
+
 def controller_metrics(controller: Any) -> tuple[MetricFn, ...]:
     """The metric functions a controller (class or instance) declares in ``metrics``."""
     fns = getattr(controller, "metrics", ())
@@ -89,21 +96,38 @@ def timeseries(pose: np.ndarray, telemetry: dict[str, np.ndarray], cfg: Any,
         from ..control.registry import load_controller
 
         controller = load_controller(cfg.controller.name)
-    pose_ro = _read_only({"pose": pose})["pose"]
-    tele_ro = _read_only(telemetry)
-    out: dict[str, np.ndarray] = {"step": np.arange(len(pose))}
-    taken = {"step": "the step index"}
-
-    def add(fn: MetricFn, label: str, run_cfg: Any) -> None:
-        cols = call_metric(fn, label, pose_ro, tele_ro, run_cfg, taken)
-        out.update(cols)
-        taken.update(dict.fromkeys(cols, label))
-
-    add(generic_metrics, "the generic metrics", cfg)
     name = getattr(controller, "name", "") or cfg.controller.name
     own_cfg = _with_controller_params(cfg, controller)
-    for fn in controller_metrics(controller):
-        add(fn, f"controller '{name}' metric '{getattr(fn, '__name__', fn)}'", own_cfg)
-    for spec in cfg.metrics.extra:
-        add(load_metric(spec), f"metric '{spec}'", cfg)
+    plan: list[tuple[MetricFn, str, Any]] = [(generic_metrics, "the generic metrics", cfg)]
+    plan += [(fn, f"controller '{name}' metric '{getattr(fn, '__name__', fn)}'", own_cfg)
+             for fn in controller_metrics(controller)]
+    plan += [(load_metric(spec), f"metric '{spec}'", cfg) for spec in cfg.metrics.extra]
+    pose_ro = _read_only({"pose": pose})["pose"]
+    tele_ro = _read_only(telemetry)
+    blocks = []
+    for a in range(0, len(pose), BLOCK_STEPS):
+        b = min(a + BLOCK_STEPS, len(pose))
+        blocks.append(_block(plan, pose_ro[a:b], {k: v[a:b] for k, v in tele_ro.items()}))
+    out: dict[str, np.ndarray] = {"step": np.arange(len(pose))}
+    first = set(blocks[0])
+    for k, blk in enumerate(blocks[1:], start=1):
+        if set(blk) != first:
+            raise MetricError(f"the metrics' columns changed at step {k * BLOCK_STEPS}: "
+                              f"{sorted(set(blk) - first)} from there on, "
+                              f"{sorted(first - set(blk))} before; a metric must give the same "
+                              "columns at every step")
+    for col in blocks[0]:
+        out[col] = np.concatenate([blk[col] for blk in blocks])
+    return out
+
+
+def _block(plan: list[tuple[MetricFn, str, Any]], pose: np.ndarray,
+           telemetry: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Every metric over one block of steps, checked; the columns in plan order."""
+    out: dict[str, np.ndarray] = {}
+    taken = {"step": "the step index"}
+    for fn, label, run_cfg in plan:
+        cols = call_metric(fn, label, pose, telemetry, run_cfg, taken)
+        out.update(cols)
+        taken.update(dict.fromkeys(cols, label))
     return out

@@ -173,7 +173,7 @@ def call_metric(fn: MetricFn, label: str, pose: np.ndarray, telemetry: Mapping[s
                               f"{type(exc).__name__}: {exc}") from exc
         if arr.shape != (rows,):
             raise MetricError(f"{label} column '{name}' has shape {arr.shape}; expected "
-                              f"(S+1,) = ({rows},), one value per step")
+                              f"({rows},), one value per step of the pose it was given")
         if arr.dtype.kind == "b":
             arr = arr.astype(np.int64)
         if arr.dtype.kind not in "iuf":

@@ -201,7 +201,7 @@ def test_plot_with_reference_writes_figure_and_report(paper_sweep):
 
 
 def test_a_controller_without_links_is_read_generically(tmp_path):
-    # A plug-in controller that records no links: metrics.csv holds only step and F_ag.
+    # A plug-in controller that records no links: metrics.csv holds the generic columns only.
     walker = Path(__file__).resolve().parents[1] / "experiments" / "random_walk.py"
     (tmp_path / "g.toml").write_text(
         f'[base]\nsteps = 20\nn = 10\ncontroller = "{walker}:RandomWalk"\n'
@@ -214,6 +214,7 @@ def test_a_controller_without_links_is_read_generically(tmp_path):
     header = next(csv.reader(open(sweep / "plots" / "summary.csv")))
     assert header[:4] == ["backend", "n", "controller", "runs"] and "fag_step20_median" in header
     recs = rows(compare(sweep)[1])
-    assert {r["metric"] for r in recs} == {"fag"}
+    assert {r["metric"] for r in recs} == {"clusters", "largest_cluster", "dispersion", "fag",
+                                           "mean_speed", "contacts"}
     with pytest.raises(FileNotFoundError, match="no complete DW-KNN runs"):
         validate_sweep(sweep, at=[10])

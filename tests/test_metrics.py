@@ -1,4 +1,4 @@
-"""Metrics on hand-built configurations, the compiled paths against the numpy
+"""Metrics (docs/model.md#6-metrics) on hand-built configurations, the compiled paths against the numpy
 definitions, and metrics in real runs (which columns, in which order, from what)."""
 
 import csv
@@ -30,7 +30,7 @@ def crowd(n, seed, spread=1.5):
     return np.column_stack([pts, rng.uniform(-np.pi, np.pi, n)])
 
 
-# -- DW-KNN's metrics (SPEC section 6) ----------------------------------------------------------
+# -- DW-KNN's metrics (docs/model.md#6-metrics) -----------------------------------------------
 def test_amde_and_awd_on_a_line_of_three():
     pos = np.array([[0.0, 0.0], [0.3, 0.0], [0.8, 0.0]])
     links = np.array([[1], [0], [1]])  # links: 0-1 (0.3), 1-0 (0.3), 2-1 (0.5)

@@ -1,4 +1,4 @@
-"""DW-KNN's own metrics (SPEC section 6): F_w, AMDE and the link-graph components.
+"""DW-KNN's own metrics (docs/model.md#6-metrics): F_w, AMDE and the link-graph components.
 
 They judge the links each robot's controller selected, so they exist only for a controller
 that records ``links`` (S+1, N, K) telemetry (sender ids, -1 where fewer than K were

@@ -11,7 +11,7 @@ Columns, each (S+1,), row t from the poses sensed at step t:
 ``dispersion``       Gauci et al. 2014's second moment about the centroid,
                      sum_i |p_i - centroid|^2 / (4 r^2), r the body radius; it falls as
                      the swarm gathers (the tightest packing of N discs bounds it below)
-``fag``              F_ag (SPEC section 6), compactness around the centroid, 1 = compact
+``fag``              F_ag (docs/model.md#6-metrics), compactness around the centroid, 1 = compact
 ``mean_speed``       mean over robots of |measured forward speed| (``ground_speed``), m/s
 ``contacts``         body contacts the backend reported at that step (where it reports
                      them): dynamic, MuJoCo bumper contacts (robot-robot and robot-wall)

@@ -37,7 +37,7 @@ ESCAPE_MARGIN = 0.05  # m beyond the wall's outer face counts as out of the aren
 class DynamicBackend:
     """MuJoCo foot-bots on a floor, inside walls."""
 
-    sensors = frozenset({"proximity", "wheel_speeds"})
+    sensors = frozenset({"proximity", "wheel_speeds", "line_of_sight"})
 
     def __init__(self, cfg: RunConfig, sensors: frozenset[str] = frozenset({"proximity"})):
         self.cfg = cfg
@@ -126,13 +126,44 @@ class DynamicBackend:
             prox = self._rangefinders()
         else:
             prox = self._raycast(pose)
+        sensors = {"line_of_sight": self.line_of_sight()} if "line_of_sight" in self.wanted else {}
         t_prox = time.perf_counter() - t0
         rim = v[self.wheel_dof] * self.robot.wheel_radius
         body_contacts, depth = self._body_contacts()
         info = {"contacts": body_contacts, "wheel_rim_speed": rim, "penetration": depth,
                 "tilt_deg": float(np.degrees(np.arccos(np.clip(tilt.min(), -1, 1)))),
                 "t_proximity": t_prox}
-        return State(self.time, pose, speed, prox, info)
+        return State(self.time, pose, speed, prox, info, sensors)
+
+    def line_of_sight(self) -> np.ndarray:
+        """(N,) distance from each body's edge along its heading to the robot that a MuJoCo
+        ray meets first, inf where it meets a wall, an obstacle or the floor first.
+
+        The ray starts on the body axis at the chassis' mid-height and runs along the
+        body's x axis (so it tilts with the body), own body excluded; the distance from the
+        edge is the hit distance less r_s, floored at 0 (a neighbour pressing into the body).
+        Mid-height leaves the most room for tilt: 1 degree moves the ray by the chassis'
+        half-height (6.8 cm) only after 3.9 m. Invisible geoms (bumpers) are not seen, as
+        for the rangefinders, so the ray meets chassis cylinders, tyres and walls.
+        """
+        m, d = self.model, self.data
+        if getattr(self, "_los_model", None) is not m:
+            # geom -> is it part of a robot (its body's root is one of the foot-bots)
+            roots = set(m.body_rootid[self.body].tolist())
+            self._los_robot_geom = np.isin(m.body_rootid[m.geom_bodyid], list(roots))
+            chassis = m.geom(robot_prefix(0) + "chassis")
+            self._los_height = float(chassis.pos[2])
+            self._los_model = m
+        r = self.robot.body_radius
+        out = np.full(self.n, np.inf)
+        gid = self._geomid
+        for i, b in enumerate(self.body):
+            rot = d.xmat[b].reshape(3, 3)
+            origin = d.xpos[b] + rot[:, 2] * self._los_height
+            dist = mujoco.mj_ray(m, d, origin, rot[:, 0].copy(), None, 1, int(b), gid)
+            if dist >= 0 and self._los_robot_geom[gid[0]]:
+                out[i] = max(dist - r, 0.0)
+        return out
 
     def _body_contacts(self) -> tuple[int, float]:
         """Bumper contacts (robot-robot and robot-wall) now, and the deepest of them (m)."""

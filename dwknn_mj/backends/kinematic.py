@@ -16,6 +16,7 @@ import numpy as np
 from .. import kernels
 from ..config import RunConfig
 from ..geometry import arena_boxes, pairs_within, proximity
+from ..sensing.line_of_sight import line_of_sight_compiled
 from .base import State
 
 MAX_RESOLVE_ITERATIONS = 50
@@ -94,7 +95,7 @@ def resolve_overlaps(pos: np.ndarray, radius: float, boxes: np.ndarray) -> tuple
 class KinematicBackend:
     """Ideal differential drive with disc collisions and analytic rays."""
 
-    sensors = frozenset({"proximity", "wheel_speeds"})
+    sensors = frozenset({"proximity", "wheel_speeds", "line_of_sight"})
 
     def __init__(self, cfg: RunConfig, sensors: frozenset[str] = frozenset({"proximity"})):
         self.cfg = cfg
@@ -119,8 +120,16 @@ class KinematicBackend:
         else:
             prox = proximity(self.pose, self.angles, self.robot.body_radius,
                              self.robot.prox_range, self.boxes)
+        sensors = {}
+        if "line_of_sight" in self.wanted:
+            sensors["line_of_sight"] = self.line_of_sight()
         info["t_proximity"] = time.perf_counter() - t0
-        return State(self.time, self.pose.copy(), speed, prox, info)
+        return State(self.time, self.pose.copy(), speed, prox, info, sensors)
+
+    def line_of_sight(self) -> np.ndarray:
+        """(N,) distance from each edge along the heading to the first robot, inf where a
+        wall or obstacle comes first (see :mod:`dwknn_mj.sensing.line_of_sight`)."""
+        return line_of_sight_compiled(self.pose, self.robot.body_radius, self.boxes)
 
     def reset(self, poses: np.ndarray, seed: int = 0) -> State:
         self.pose = np.array(poses, dtype=float).reshape(self.n, 3)

@@ -28,7 +28,9 @@ SENSORS: dict[str, str] = {
     "proximity": "the ring of proximity rays: (N, R) distance from the body surface, inf = no hit",
     "rab": "range-and-bearing messages: sender, range, bearing and payload bytes",
     "wheel_speeds": "(N, 2) wheel rim speeds [left, right] measured by the encoders, m/s",
-    "line_of_sight": "(N,) bool: the ray along the heading, from the body's edge, hits a robot",
+    "line_of_sight": "(N,) distance along the heading from the body's edge to the robot the ray "
+                     "meets first, inf where a wall comes first; a binary sensor of range R "
+                     "reads distance < R",
 }
 
 

@@ -20,7 +20,7 @@ from dwknn_mj.config import ConfigError, RobotParams, make_config
 from dwknn_mj.control import Observation
 from dwknn_mj.control.gauci import GauciController, GauciParams
 from dwknn_mj.geometry import arena_boxes
-from dwknn_mj.sensing.line_of_sight import line_of_sight, line_of_sight_compiled
+from dwknn_mj.sensing.line_of_sight import line_of_sight, line_of_sight_reference
 from dwknn_mj.simulation import initial_poses, simulate
 
 R = RobotParams().body_radius
@@ -55,7 +55,7 @@ def test_hand_worked_distances():
     # at t = 0.931216 the same way. Robot 2 at (0, 1) looks along +y at the north wall
     # (inner face y = 3): nothing first, inf.
     pose = np.array([[0.0, 0.0, 0.0], [1.0, 0.05, np.pi], [0.0, 1.0, np.pi / 2]])
-    for f in (line_of_sight, line_of_sight_compiled):
+    for f in (line_of_sight_reference, line_of_sight):
         d = f(pose, R, BOXES)
         assert d[0] == pytest.approx(0.846179, abs=2e-6)
         assert d[1] == pytest.approx(0.846179, abs=2e-6)
@@ -68,7 +68,7 @@ def test_a_wall_or_obstacle_first_reads_nothing():
     # you instead: still nothing ahead.
     box = np.vstack([BOXES, [[0.5, 0.0, 0.05, 0.3]]])
     pose = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, np.pi], [4.5, 0.0, 0.0], [4.0, 0.0, 0.0]])
-    for f in (line_of_sight, line_of_sight_compiled):
+    for f in (line_of_sight_reference, line_of_sight):
         d = f(pose, R, box)
         assert d[0] == np.inf and d[1] == np.inf and d[2] == np.inf
         assert d[3] == pytest.approx(0.5 - 2 * R, abs=1e-12)  # robot 2 ahead of robot 3
@@ -88,14 +88,14 @@ def test_only_the_first_robot_counts_and_none_behind():
     assert line_of_sight(pose, R, BOXES)[3] == np.inf
 
 
-def test_compiled_matches_numpy_in_random_scenes():
+def test_compiled_matches_the_numpy_reference_in_random_scenes():
     rng = np.random.default_rng(7)
     for n in (1, 2, 30, 150):
         cfg = _cfg(n, seed=int(rng.integers(1000)))
         pose = initial_poses(cfg)
         boxes = np.vstack([BOXES, [[1.0, -0.5, 0.3, 0.2]]])
-        a = line_of_sight(pose, R, boxes)
-        b = line_of_sight_compiled(pose, R, boxes)
+        a = line_of_sight_reference(pose, R, boxes)
+        b = line_of_sight(pose, R, boxes)
         assert np.array_equal(np.isinf(a), np.isinf(b))
         np.testing.assert_allclose(a[np.isfinite(a)], b[np.isfinite(b)], rtol=0, atol=1e-12)
 

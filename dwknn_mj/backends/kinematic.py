@@ -16,7 +16,7 @@ import numpy as np
 from .. import kernels
 from ..config import RunConfig
 from ..geometry import arena_boxes, pairs_within, proximity
-from ..sensing.line_of_sight import line_of_sight_compiled
+from ..sensing.line_of_sight import line_of_sight
 from .base import State
 
 MAX_RESOLVE_ITERATIONS = 50
@@ -129,7 +129,7 @@ class KinematicBackend:
     def line_of_sight(self) -> np.ndarray:
         """(N,) distance from each edge along the heading to the first robot, inf where a
         wall or obstacle comes first (see :mod:`dwknn_mj.sensing.line_of_sight`)."""
-        return line_of_sight_compiled(self.pose, self.robot.body_radius, self.boxes)
+        return line_of_sight(self.pose, self.robot.body_radius, self.boxes)
 
     def reset(self, poses: np.ndarray, seed: int = 0) -> State:
         self.pose = np.array(poses, dtype=float).reshape(self.n, 3)

@@ -11,20 +11,20 @@ The ray is cast from the robot's centre with its own disc excluded, which is the
 casting from the edge for every robot outside the disc; a neighbour that presses into the
 body (a contact in the dynamic backend) reads 0 instead of being missed behind the origin.
 Robots are discs, walls and obstacles axis-aligned boxes ``[cx, cy, half_x, half_y]``,
-as in :mod:`dwknn_mj.geometry`. ``line_of_sight`` is the readable numpy reference;
-``line_of_sight_compiled`` is its numba twin (tests check they agree), O(N^2 + N B) per
-step: 1e6 ray-disc tests at N = 1000, about a millisecond compiled.
+as in :mod:`dwknn_mj.geometry`. ``line_of_sight`` runs compiled (numba), O(N^2 + N B) per
+step: 1e6 ray-disc tests at N = 1000, about a millisecond; ``line_of_sight_reference`` is
+its readable numpy twin, the tests' oracle.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .. import kernels
+from .._jit import njit
 from ..geometry import ray_box, ray_disc
 
 
-def line_of_sight(pose: np.ndarray, body_radius: float, boxes: np.ndarray) -> np.ndarray:
+def line_of_sight_reference(pose: np.ndarray, body_radius: float, boxes: np.ndarray) -> np.ndarray:
     """(N,) distance from each robot's edge along its heading to the first robot hit,
     inf where a box comes first or nothing is hit. ``pose`` (N, 3) x, y, yaw."""
     n = len(pose)
@@ -43,7 +43,30 @@ def line_of_sight(pose: np.ndarray, body_radius: float, boxes: np.ndarray) -> np
     return np.where(robot < wall, np.maximum(robot - body_radius, 0.0), np.inf)
 
 
-@kernels.njit
+@njit
+def _ray_box(ox, oy, ux, uy, bx, by, hx, hy):
+    """Slab test of one ray against one box: the distance, inf where missed."""
+    tn = -np.inf
+    tf = np.inf
+    for ax in range(2):
+        o, u = (ox, ux) if ax == 0 else (oy, uy)
+        lo, hi = (bx - hx, bx + hx) if ax == 0 else (by - hy, by + hy)
+        if u == 0.0:
+            if o < lo or o > hi:
+                return np.inf
+        else:
+            t1 = (lo - o) / u
+            t2 = (hi - o) / u
+            if t1 > t2:
+                t1, t2 = t2, t1
+            tn = max(tn, t1)
+            tf = min(tf, t2)
+    if tn <= tf and tf >= 0:
+        return tn if tn >= 0 else tf
+    return np.inf
+
+
+@njit
 def _line_of_sight_kernel(x, y, yaw, radius, boxes):
     n = len(x)
     out = np.empty(n)
@@ -72,19 +95,16 @@ def _line_of_sight_kernel(x, y, yaw, radius, boxes):
                 best = t
         wall = np.inf
         for k in range(len(boxes)):
-            t = kernels._ray_box_t(x[i], y[i], ux, uy, boxes[k, 0], boxes[k, 1], boxes[k, 2],
-                                   boxes[k, 3])
+            t = _ray_box(x[i], y[i], ux, uy, boxes[k, 0], boxes[k, 1], boxes[k, 2], boxes[k, 3])
             if t < wall:
                 wall = t
         out[i] = max(best - radius, 0.0) if best < wall else np.inf
     return out
 
 
-def line_of_sight_compiled(pose: np.ndarray, body_radius: float, boxes: np.ndarray
-                           ) -> np.ndarray:
-    """:func:`line_of_sight`, compiled; the numpy version where numba is missing."""
-    if not kernels.HAVE_NUMBA:
-        return line_of_sight(pose, body_radius, boxes)
+def line_of_sight(pose: np.ndarray, body_radius: float, boxes: np.ndarray) -> np.ndarray:
+    """(N,) distance from each robot's edge along its heading to the first robot hit,
+    inf where a box comes first or nothing is hit; compiled. ``pose`` (N, 3) x, y, yaw."""
     pose = np.asarray(pose, dtype=float)
     return _line_of_sight_kernel(np.ascontiguousarray(pose[:, 0]),
                                  np.ascontiguousarray(pose[:, 1]),

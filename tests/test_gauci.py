@@ -261,3 +261,18 @@ def test_cli_refuses_a_bad_gauci_parameter(tmp_path):
     assert p.returncode == 2 and "Traceback" not in p.stderr
     assert "'v_max' = 3.0" in p.stderr and "(0, 1] m/s" in p.stderr
     assert not out.exists()
+
+
+def test_backing_into_a_wall_pins_the_heading_on_mujoco_only():
+    # What keeps some dynamic seeds from one cluster (the science check): a robot that
+    # sees nothing backs along its circle; once it presses into a wall, both wheel servos
+    # sit at their 0.06 N m limit, push equally, the wheels slip, and the heading settles
+    # near -30 deg instead of turning, so its ray keeps looking into the same empty
+    # stretch. The kinematic robot turns regardless (ideal wheels) and leaves the wall.
+    yaw = {}
+    for backend in ("kinematic", "dynamic"):
+        run = simulate(_cfg(1, backend, steps=300), poses=np.array([[-4.8, 0.0, -np.pi / 6]]))
+        assert run.pose[50, 0, 0] < -4.9  # against the west wall (inner face x = -5)
+        yaw[backend] = np.unwrap(run.pose[50:, 0, 2])
+    assert np.ptp(yaw["dynamic"]) < np.radians(10)  # 25 s against the wall, pinned
+    assert np.ptp(yaw["kinematic"]) > np.radians(180)  # free to turn, and gone

@@ -98,6 +98,20 @@ def test_compiled_matches_the_numpy_reference_in_random_scenes():
         b = line_of_sight(pose, R, boxes)
         assert np.array_equal(np.isinf(a), np.isinf(b))
         np.testing.assert_allclose(a[np.isfinite(a)], b[np.isfinite(b)], rtol=0, atol=1e-12)
+    # Dense: a packed hexagonal patch (rays meet a neighbour in the next cell), axis-aligned
+    # headings (rays along cell boundaries), and N = 1000 in a 20 x 20 m arena.
+    rows = [[0.3 + 2.02 * R * (i + 0.5 * (j % 2)), -2.0 + 1.75 * R * j] for i in range(12)
+            for j in range(12)]
+    heads = np.concatenate([rng.uniform(-np.pi, np.pi, 100), np.arange(44) * np.pi / 2])
+    scenes = [(np.column_stack([rows, heads]), BOXES)]
+    big = _cfg(1000, width=20.0, height=20.0)
+    scenes.append((initial_poses(big), arena_boxes(20.0, 20.0)))
+    for pose, boxes in scenes:
+        a = line_of_sight_reference(pose, R, boxes)
+        b = line_of_sight(pose, R, boxes)
+        assert np.array_equal(np.isinf(a), np.isinf(b))
+        np.testing.assert_allclose(a[np.isfinite(a)], b[np.isfinite(b)], rtol=0, atol=1e-12)
+        assert np.isfinite(a).sum() > len(a) // 4
 
 
 # -- both backends, same scenes -----------------------------------------------------------

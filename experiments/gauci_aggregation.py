@@ -11,7 +11,7 @@ Runs (or resumes) the grid through the sweep machinery (the same as ``dwknn swee
   line per backend (and per any other grid axis);
 - ``gauci_summary.json`` and a printed table: median [quartiles] of both at chosen times,
   the share of seeds whose largest cluster holds >= 90 % of the robots at the end, and
-  when they first reached it and from when they held it.
+  when they first reached it and from when they held it (quartiles, and the latest seed).
 
 The metrics come from the runs' ``metrics.csv`` when it has the geometric columns
 (``largest_cluster``, ``dispersion``); otherwise they are computed here from the poses in
@@ -132,6 +132,7 @@ def summarise(runs: list[dict]) -> dict:
             "share_at_end": len(holding) / len(rs),
             "first_reached_s": _quartiles(np.array(reached)) if reached else None,
             "held_from_s": _quartiles(np.array(holding)) if holding else None,
+            "held_from_latest_s": max(holding) if holding else None,
             "seeds_not_at_end": [r["seed"] for r, h in zip(rs, held, strict=True) if h is None],
             "final_largest_by_seed": {r["seed"]: float(r["largest"][-1]) for r in rs},
         }
@@ -190,7 +191,9 @@ def print_summary(summary: dict) -> None:
         fr = q(s["first_reached_s"], ".0f") if s["first_reached_s"] else "-"
         hf = q(s["held_from_s"], ".0f") if s["held_from_s"] else "-"
         print(f"  >= {THRESHOLD:.0%} in one cluster: {s['share_reaching']:.0%} of seeds ever, "
-              f"first at {fr} s; {s['share_at_end']:.0%} at the end, held from {hf} s")
+              f"first at {fr} s; {s['share_at_end']:.0%} at the end, held from {hf} s"
+              + (f" (latest {s['held_from_latest_s']:g} s)" if s["held_from_latest_s"] is not None
+                 else ""))
         if s["seeds_not_at_end"]:
             print(f"  seeds below at the end: {s['seeds_not_at_end']}")
 

@@ -278,15 +278,19 @@ def test_cli_refuses_a_bad_gauci_parameter(tmp_path):
 
 
 def test_backing_into_a_wall_pins_the_heading_on_mujoco_only():
-    # What keeps some dynamic seeds from one cluster (the science check): a robot that
-    # sees nothing backs along its circle; once it presses into a wall, both wheel servos
-    # sit at their 0.06 N m limit, push equally, the wheels slip, and the heading settles
-    # near -30 deg instead of turning, so its ray keeps looking into the same empty
-    # stretch. The kinematic robot turns regardless (ideal wheels) and leaves the wall.
+    # What keeps some dynamic robots out of the clusters (the science check): a robot that
+    # sees nothing backs along its circle; once a wall blocks the backward motion, both
+    # wheels push into the wall and slip (rims about -0.01 and -0.05 m/s against the
+    # commanded -0.07 and -0.10), the tyre forces leave no net turning moment and the
+    # heading settles near -30 deg, its ray looking into the same empty stretch, creeping
+    # along the wall into a corner. Raising the servo's torque limit from 0.06 to 0.2 N m
+    # does not free it. The kinematic robot turns regardless (ideal wheels) and leaves.
     yaw = {}
-    for backend in ("kinematic", "dynamic"):
-        run = simulate(_cfg(1, backend, steps=300), poses=np.array([[-4.8, 0.0, -np.pi / 6]]))
+    for backend, torque in (("kinematic", 0.06), ("dynamic", 0.06), ("dynamic", 0.2)):
+        run = simulate(_cfg(1, backend, steps=300, torque_limit=torque),
+                       poses=np.array([[-4.8, 0.0, -np.pi / 6]]))
         assert run.pose[50, 0, 0] < -4.9  # against the west wall (inner face x = -5)
-        yaw[backend] = np.unwrap(run.pose[50:, 0, 2])
-    assert np.ptp(yaw["dynamic"]) < np.radians(10)  # 25 s against the wall, pinned
-    assert np.ptp(yaw["kinematic"]) > np.radians(180)  # free to turn, and gone
+        yaw[backend, torque] = np.unwrap(run.pose[50:, 0, 2])
+    assert np.ptp(yaw["dynamic", 0.06]) < np.radians(10)  # 25 s against the wall, pinned
+    assert np.ptp(yaw["dynamic", 0.2]) < np.radians(10)
+    assert np.ptp(yaw["kinematic", 0.06]) > np.radians(180)  # free to turn, and gone

@@ -3,13 +3,15 @@
 import numpy as np
 import pytest
 
+from dwknn_mj import _geometry_kernels as gk
 from dwknn_mj import kernels, metrics
+from dwknn_mj.backends import _kinematic_kernels as kk
 from dwknn_mj.config import RabParams
 from dwknn_mj.geometry import arena_boxes, proximity
-from dwknn_mj.sensing.rab import RabEmulator
+from dwknn_mj.sensing import _rab_kernels as rk
+from dwknn_mj.sensing.rab import RabEmulator, links_in_range_reference, messages_reference
 
 R_S = 0.085036758
-pytestmark = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba not installed")
 
 
 def crowd(n, seed, spread=1.5):
@@ -28,16 +30,16 @@ def test_rab_visibility_and_messages(seed):
     boxes = arena_boxes(10, 6, [[0.2, 0.1, 0.1, 0.6]])
     e = RabEmulator(RabParams(), R_S, boxes, seed)
     i, j = e.links_in_range(pose[:, :2])
-    ni, nj = e.links_in_range_numpy(pose[:, :2])
+    ni, nj = links_in_range_reference(pose[:, :2], RabParams(), R_S, boxes)
     assert np.array_equal(i, ni) and np.array_equal(j, nj)
     assert len(i) > 200
     rng = np.random.default_rng(seed)
     p = len(i)
     args = (rng.random(p) < 0.1, rng.normal(0, 0.01, p), rng.uniform(0, np.pi, p),
             rng.uniform(0, 2 * np.pi, p))
-    a = kernels.rab_messages(pose[:, 0].copy(), pose[:, 1].copy(), pose[:, 2].copy(), i, j,
+    a = rk.rab_messages(pose[:, 0].copy(), pose[:, 1].copy(), pose[:, 2].copy(), i, j,
                              *args, len(pose))
-    b = RabEmulator._messages_numpy(pose, i, j, *args)
+    b = messages_reference(pose, i, j, *args)
     assert np.array_equal(a[0], b[0])
     assert np.allclose(a[1], b[1], atol=1e-12) and np.allclose(a[2], b[2], atol=1e-12)
 
@@ -47,7 +49,7 @@ def test_proximity_rays():
     pose[:5, :2] = [[4.9, 0], [-4.9, 1], [0, 2.9], [0.5, -2.9], [4.85, 2.85]]
     angles = np.radians(7.5 + 15 * np.arange(24))
     boxes = arena_boxes(10, 6)
-    a = kernels.proximity_rays(pose[:, 0].copy(), pose[:, 1].copy(), pose[:, 2].copy(), angles,
+    a = kk.proximity_rays(pose[:, 0].copy(), pose[:, 1].copy(), pose[:, 2].copy(), angles,
                                R_S, 0.1, boxes)
     b = proximity(pose, angles, R_S, 0.1, boxes)
     assert np.array_equal(np.isinf(a), np.isinf(b))
@@ -74,7 +76,7 @@ def test_density_and_clusters():
 
 def test_overlap_resolution_matches_numpy():
     from dwknn_mj.backends.kinematic import MAX_RESOLVE_ITERATIONS, OVERLAP_TOLERANCE
-    from dwknn_mj.backends.kinematic import resolve_overlaps as resolve_numpy
+    from dwknn_mj.backends.kinematic import resolve_overlaps_reference as resolve_numpy
 
     rng = np.random.default_rng(2)
     pos = rng.uniform(-0.8, 0.8, (60, 2))
@@ -84,7 +86,7 @@ def test_overlap_resolution_matches_numpy():
     pos[5] = [2.0, 2.05]  # centre inside an obstacle
     ref, c_ref = resolve_numpy(pos, R_S, boxes)
     x, y = pos[:, 0].copy(), pos[:, 1].copy()
-    c = kernels.resolve_overlaps(x, y, R_S, boxes, OVERLAP_TOLERANCE, MAX_RESOLVE_ITERATIONS)
+    c = kk.resolve_overlaps(x, y, R_S, boxes, OVERLAP_TOLERANCE, MAX_RESOLVE_ITERATIONS)
     assert c == c_ref
     assert np.allclose(np.column_stack([x, y]), ref, atol=1e-12)
 
@@ -105,3 +107,32 @@ def test_selection_and_density_match_numpy():
         r = rng.uniform(0, 2, (n, m))
         assert np.allclose(kernels.sph_density(r, sender, 0.75),
                            sph_density(r, sender >= 0, 0.75), atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_neighbour_searches_agree_with_the_k_d_tree(seed):
+    from dwknn_mj.geometry import neighbour_table
+
+    pose = crowd(90, seed, spread=1.2)
+    x, y = pose[:, 0].copy(), pose[:, 1].copy()
+    for r in (0.2, 0.6, 1.585):
+        i, j, _ = neighbour_table(pose[:, :2], r)
+        for indptr, idx, dist in (gk.neighbours_csr(x, y, r, True), gk.neighbours_sorted(x, y, r)):
+            rows = np.repeat(np.arange(len(x)), np.diff(indptr))
+            assert np.array_equal(rows, i) and np.array_equal(idx, j)
+            assert np.allclose(dist, np.hypot(x[j] - x[i], y[j] - y[i]), atol=1e-15)
+        # The half-stencil search gives the very same bits as the full one.
+        a, b = gk.neighbours_csr(x, y, r, True), gk.neighbours_sorted(x, y, r)
+        assert all(np.array_equal(u, v) for u, v in zip(a, b, strict=True))
+    assert len(j) > 500
+
+
+def test_rab_visibility_with_walls_obstacles_and_spread_swarm():
+    # Spread over a large arena (a grid of many cells) with an obstacle in the middle.
+    rng = np.random.default_rng(9)
+    pos = rng.uniform(-9, 9, (400, 2))
+    boxes = arena_boxes(20, 20, [[0.0, 0.0, 1.0, 0.3]])
+    params = RabParams()
+    i, j, _ = rk.rab_visible(pos[:, 0].copy(), pos[:, 1].copy(), params.range, R_S, boxes, True)
+    ni, nj = links_in_range_reference(pos, params, R_S, boxes)
+    assert np.array_equal(i, ni) and np.array_equal(j, nj) and len(i) > 1000

@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from dwknn_mj.backends.kinematic import KinematicBackend, integrate_arc, resolve_overlaps
+from dwknn_mj.backends.kinematic import KinematicBackend, integrate_arc
+from dwknn_mj.backends.kinematic import resolve_overlaps_reference as resolve_overlaps
 from dwknn_mj.config import make_config
 from dwknn_mj.geometry import arena_boxes, proximity
 

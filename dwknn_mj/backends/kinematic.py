@@ -13,9 +13,9 @@ import time
 
 import numpy as np
 
-from .. import kernels
 from ..config import RunConfig
-from ..geometry import arena_boxes, pairs_within, proximity
+from ..geometry import arena_boxes, pairs_within
+from ._kinematic_kernels import proximity_rays, resolve_overlaps
 from .base import State
 
 MAX_RESOLVE_ITERATIONS = 50
@@ -39,8 +39,12 @@ def integrate_arc(pose: np.ndarray, wheels: np.ndarray, wheel_base: float, dt: f
     return np.column_stack([x + dx, y + dy, yaw])
 
 
-def resolve_overlaps(pos: np.ndarray, radius: float, boxes: np.ndarray) -> tuple[np.ndarray, int]:
-    """Push discs (N, 2) apart and out of boxes; returns (positions, contacts seen)."""
+def resolve_overlaps_reference(pos: np.ndarray, radius: float, boxes: np.ndarray
+                               ) -> tuple[np.ndarray, int]:
+    """Push discs (N, 2) apart and out of boxes; returns (positions, contacts seen).
+
+    The numpy reference (test oracle) of the compiled ``_kinematic_kernels.resolve_overlaps``
+    that the backend runs."""
     pos = pos.copy()
     contacts = 0
     lo = boxes[:, :2] - boxes[:, 2:]
@@ -105,15 +109,10 @@ class KinematicBackend:
 
     def _state(self, speed: np.ndarray, info: dict) -> State:
         t0 = time.perf_counter()
-        if kernels.HAVE_NUMBA:
-            prox = kernels.proximity_rays(np.ascontiguousarray(self.pose[:, 0]),
-                                          np.ascontiguousarray(self.pose[:, 1]),
-                                          np.ascontiguousarray(self.pose[:, 2]), self.angles,
-                                          self.robot.body_radius, self.robot.prox_range,
-                                          self.boxes)
-        else:
-            prox = proximity(self.pose, self.angles, self.robot.body_radius,
-                             self.robot.prox_range, self.boxes)
+        prox = proximity_rays(np.ascontiguousarray(self.pose[:, 0]),
+                              np.ascontiguousarray(self.pose[:, 1]),
+                              np.ascontiguousarray(self.pose[:, 2]), self.angles,
+                              self.robot.body_radius, self.robot.prox_range, self.boxes)
         info["t_proximity"] = time.perf_counter() - t0
         return State(self.time, self.pose.copy(), speed, prox, info)
 
@@ -126,13 +125,10 @@ class KinematicBackend:
         wheels = np.asarray(wheels, dtype=float).reshape(self.n, 2)
         dt = self.cfg.dt
         planned = integrate_arc(self.pose, wheels, self.robot.wheel_base, dt)
-        if kernels.HAVE_NUMBA:
-            x, y = planned[:, 0].copy(), planned[:, 1].copy()
-            contacts = kernels.resolve_overlaps(x, y, self.robot.body_radius, self.boxes,
-                                                OVERLAP_TOLERANCE, MAX_RESOLVE_ITERATIONS)
-            pos = np.column_stack([x, y])
-        else:
-            pos, contacts = resolve_overlaps(planned[:, :2], self.robot.body_radius, self.boxes)
+        x, y = planned[:, 0].copy(), planned[:, 1].copy()
+        contacts = resolve_overlaps(x, y, self.robot.body_radius, self.boxes, OVERLAP_TOLERANCE,
+                                    MAX_RESOLVE_ITERATIONS)
+        pos = np.column_stack([x, y])
         # Forward speed: the commanded one, scaled down where a collision cut the motion.
         want = np.linalg.norm(planned[:, :2] - self.pose[:, :2], axis=1)
         got = np.linalg.norm(pos - self.pose[:, :2], axis=1)

@@ -17,9 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import kernels
 from ..config import RabParams
 from ..geometry import neighbour_table, segments_blocked
+from ._rab_kernels import rab_messages, rab_visible
 from .payload import PAYLOAD_BYTES
 
 RAB_STREAM = 0x5241_4200  # "RAB" tag for the per-step seed sequence
@@ -88,70 +88,20 @@ class RabEmulator:
 
     def links_in_range(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Ordered (receiver, sender) pairs in range and in line of sight, sorted."""
-        if kernels.HAVE_NUMBA:
-            i, j, _ = kernels.rab_visible(np.ascontiguousarray(pos[:, 0]),
-                                          np.ascontiguousarray(pos[:, 1]), self.params.range,
-                                          self.body_radius, self.boxes, self.params.occlusion)
-            return i, j
-        return self.links_in_range_numpy(pos)
-
-    def links_in_range_numpy(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Reference implementation of :meth:`links_in_range` in numpy."""
-        r = self.params.range
-        # Blockers must lie within reach of the segment: range + one body radius.
-        i, j, table = neighbour_table(pos, r + self.body_radius)
-        d = np.linalg.norm(pos[j] - pos[i], axis=1)
-        keep = d < r
-        i, j = i[keep], j[keep]
-        if self.params.occlusion and len(i):
-            # Test each unordered pair once, then mirror.
-            fwd = i < j
-            a, b = i[fwd], j[fwd]
-            blocked = segments_blocked(a, b, pos, self.body_radius, self.boxes, table[a])
-            n = len(pos)
-            key = a * n + b
-            blocked_keys = key[blocked]
-            pair_key = np.minimum(i, j) * n + np.maximum(i, j)
-            visible = ~np.isin(pair_key, blocked_keys)
-            i, j = i[visible], j[visible]
+        i, j, _ = rab_visible(np.ascontiguousarray(pos[:, 0]), np.ascontiguousarray(pos[:, 1]),
+                              self.params.range, self.body_radius, self.boxes,
+                              self.params.occlusion)
         return i, j
-
-    @staticmethod
-    def _messages_numpy(pose, i, j, lost, length, incl, azim):
-        """Reference for kernels.rab_messages: noise, loss and padding in numpy."""
-        n = len(pose)
-        pos = pose[:, :2]
-        world = pos[j] - pos[i]
-        c, s = np.cos(pose[i, 2]), np.sin(pose[i, 2])
-        dx = c * world[:, 0] + s * world[:, 1]
-        dy = -s * world[:, 0] + c * world[:, 1]
-        sx = dx + length * np.sin(incl) * np.cos(azim)
-        sy = dy + length * np.sin(incl) * np.sin(azim)
-        sz = length * np.cos(incl)
-        keep = ~lost
-        i, j = i[keep], j[keep]
-        rng_range = np.sqrt(sx * sx + sy * sy + sz * sz)[keep]
-        rng_bearing = np.arctan2(sy, sx)[keep]
-        counts = np.bincount(i, minlength=n)
-        m = int(counts.max()) if len(i) else 0
-        sender = np.full((n, m), -1, dtype=np.int64)
-        rng_out = np.zeros((n, m))
-        bearing = np.zeros((n, m))
-        if len(i):
-            starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-            col = np.arange(len(i)) - starts[i]
-            sender[i, col] = j
-            rng_out[i, col] = rng_range
-            bearing[i, col] = rng_bearing
-        return sender, rng_out, bearing
 
     def receive(self, pose: np.ndarray, step: int) -> Messages:
         """Messages every robot receives at ``step`` from poses (N, 3)."""
         n = len(pose)
         if self.payloads is None or len(self.payloads) != n:
             self.reset(n)
-        pos = pose[:, :2]
-        i, j = self.links_in_range(pos)
+        x = np.ascontiguousarray(pose[:, 0])
+        y = np.ascontiguousarray(pose[:, 1])
+        i, j, _ = rab_visible(x, y, self.params.range, self.body_radius, self.boxes,
+                              self.params.occlusion)
         rng = step_rng(self.seed, step)
         p = len(i)
         # Fixed stream layout: loss, then noise length, inclination, azimuth, for all
@@ -160,12 +110,63 @@ class RabEmulator:
         length = rng.normal(0.0, self.params.noise_std, p)
         incl = rng.uniform(0.0, np.pi, p)
         azim = rng.uniform(0.0, 2 * np.pi, p)
-        if kernels.HAVE_NUMBA:
-            sender, rng_out, bearing = kernels.rab_messages(
-                np.ascontiguousarray(pose[:, 0]), np.ascontiguousarray(pose[:, 1]),
-                np.ascontiguousarray(pose[:, 2]), i, j, lost, length, incl, azim, n)
-        else:
-            sender, rng_out, bearing = self._messages_numpy(pose, i, j, lost, length, incl,
-                                                            azim)
+        sender, rng_out, bearing = rab_messages(x, y, np.ascontiguousarray(pose[:, 2]), i, j,
+                                                lost, length, incl, azim, n)
         # broadcast() replaces the array rather than writing into it, so sharing it is safe.
         return Messages(sender, rng_out, bearing, self.payloads)
+
+
+# -- numpy references (test oracles for the compiled kernels in _rab_kernels.py) -----------
+
+def links_in_range_reference(pos: np.ndarray, params: RabParams, body_radius: float,
+                             boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Reference for :meth:`RabEmulator.links_in_range` in numpy (k-d tree, no grid)."""
+    r = params.range
+    # Blockers must lie within reach of the segment: range + one body radius.
+    i, j, table = neighbour_table(pos, r + body_radius)
+    d = np.linalg.norm(pos[j] - pos[i], axis=1)
+    keep = d < r
+    i, j = i[keep], j[keep]
+    if params.occlusion and len(i):
+        # Test each unordered pair once, then mirror.
+        fwd = i < j
+        a, b = i[fwd], j[fwd]
+        blocked = segments_blocked(a, b, pos, body_radius, boxes, table[a])
+        n = len(pos)
+        key = a * n + b
+        blocked_keys = key[blocked]
+        pair_key = np.minimum(i, j) * n + np.maximum(i, j)
+        visible = ~np.isin(pair_key, blocked_keys)
+        i, j = i[visible], j[visible]
+    return i, j
+
+
+def messages_reference(pose: np.ndarray, i: np.ndarray, j: np.ndarray, lost: np.ndarray,
+                       length: np.ndarray, incl: np.ndarray, azim: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Reference for ``_rab_kernels.rab_messages``: noise, loss and padding in numpy."""
+    n = len(pose)
+    pos = pose[:, :2]
+    world = pos[j] - pos[i]
+    c, s = np.cos(pose[i, 2]), np.sin(pose[i, 2])
+    dx = c * world[:, 0] + s * world[:, 1]
+    dy = -s * world[:, 0] + c * world[:, 1]
+    sx = dx + length * np.sin(incl) * np.cos(azim)
+    sy = dy + length * np.sin(incl) * np.sin(azim)
+    sz = length * np.cos(incl)
+    keep = ~lost
+    i, j = i[keep], j[keep]
+    rng_range = np.sqrt(sx * sx + sy * sy + sz * sz)[keep]
+    rng_bearing = np.arctan2(sy, sx)[keep]
+    counts = np.bincount(i, minlength=n)
+    m = int(counts.max()) if len(i) else 0
+    sender = np.full((n, m), -1, dtype=np.int64)
+    rng_out = np.zeros((n, m))
+    bearing = np.zeros((n, m))
+    if len(i):
+        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        col = np.arange(len(i)) - starts[i]
+        sender[i, col] = j
+        rng_out[i, col] = rng_range
+        bearing[i, col] = rng_bearing
+    return sender, rng_out, bearing

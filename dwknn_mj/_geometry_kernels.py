@@ -1,0 +1,229 @@
+"""Compiled (numba) planar geometry shared by several stages: cell lists and the slab test.
+
+Every neighbour search here buckets points into a uniform grid of square cells no smaller
+than the search radius and looks only at the 3 x 3 cells around each point, so the cost is
+O(N + close pairs), never O(N^2). ``geometry.py`` keeps the numpy versions (k-d tree) as the
+readable reference; the tests check that both give the same answers.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+njit = numba.njit(cache=True, nogil=True)
+
+
+@njit
+def cell_grid(x, y, cell):
+    """Bucket points into square cells: (order, start, nx, ny, x0, y0), where the points
+    of cell c are ``order[start[c]:start[c + 1]]`` and cell (cx, cy) is c = cy * nx + cx."""
+    n = len(x)
+    x0 = np.min(x) if n else 0.0
+    y0 = np.min(y) if n else 0.0
+    nx = int((np.max(x) - x0) / cell) + 1 if n else 1
+    ny = int((np.max(y) - y0) / cell) + 1 if n else 1
+    ncell = nx * ny
+    cid = np.empty(n, np.int64)
+    count = np.zeros(ncell + 1, np.int64)
+    for i in range(n):
+        cx = int((x[i] - x0) / cell)
+        cy = int((y[i] - y0) / cell)
+        c = cy * nx + cx
+        cid[i] = c
+        count[c + 1] += 1
+    for c in range(ncell):
+        count[c + 1] += count[c]
+    start = count.copy()
+    order = np.empty(n, np.int64)
+    fill = count[:-1].copy()
+    for i in range(n):
+        c = cid[i]
+        order[fill[c]] = i
+        fill[c] += 1
+    return order, start, nx, ny, x0, y0
+
+
+@njit
+def search_cell(x, y, r):
+    """Cell size for radius ``r``: at least r, at most 2048 cells along the longer side."""
+    cell = max(r, 1e-9)
+    if len(x):
+        ext = max(np.max(x) - np.min(x), np.max(y) - np.min(y))
+        cell = max(cell, ext / 2048.0)
+    return cell
+
+
+@njit
+def _scan(x, y, r2, cell, order, start, nx, ny, x0, y0, counts, indices, dist, write):
+    """One pass over the grid: count neighbours (write False) or fill them (write True)."""
+    n = len(x)
+    for i in range(n):
+        cx = int((x[i] - x0) / cell)
+        cy = int((y[i] - y0) / cell)
+        k = counts[i]
+        for gy in range(max(cy - 1, 0), min(cy + 2, ny)):
+            for gx in range(max(cx - 1, 0), min(cx + 2, nx)):
+                c = gy * nx + gx
+                for s in range(start[c], start[c + 1]):
+                    j = order[s]
+                    dx = x[j] - x[i]
+                    dy = y[j] - y[i]
+                    d2 = dx * dx + dy * dy
+                    if d2 < r2 and j != i:
+                        if write:
+                            indices[k] = j
+                            dist[k] = math.sqrt(d2)
+                        k += 1
+        if not write:
+            counts[i + 1] = k - counts[i]
+
+
+@njit
+def neighbours_csr(x, y, r, sort_rows=True):
+    """All ordered pairs with centre distance < r, as CSR (indptr, indices, dist); with
+    ``sort_rows`` each row is sorted by neighbour id (otherwise in grid order).
+
+    The grid order is part of the kinematic backend's results (overlap pushes are summed
+    in it), so it must not change."""
+    n = len(x)
+    cell = search_cell(x, y, r)
+    order, start, nx, ny, x0, y0 = cell_grid(x, y, cell)
+    r2 = r * r
+    counts = np.zeros(n + 1, np.int64)
+    empty_i = np.empty(0, np.int64)
+    empty_d = np.empty(0, np.float64)
+    _scan(x, y, r2, cell, order, start, nx, ny, x0, y0, counts, empty_i, empty_d, False)
+    for i in range(n):
+        counts[i + 1] += counts[i]
+    indices = np.empty(counts[n], np.int64)
+    dist = np.empty(counts[n], np.float64)
+    _scan(x, y, r2, cell, order, start, nx, ny, x0, y0, counts, indices, dist, True)
+    if sort_rows:
+        sort_rows_by_id(counts, indices, dist)
+    return counts, indices, dist
+
+
+@njit
+def sort_rows_by_id(indptr, indices, dist):
+    """Sort each CSR row by neighbour id, in place (insertion sort: rows are short)."""
+    for i in range(len(indptr) - 1):
+        a, b = indptr[i], indptr[i + 1]
+        for p in range(a + 1, b):
+            kj = indices[p]
+            kd = dist[p]
+            q = p - 1
+            while q >= a and indices[q] > kj:
+                indices[q + 1] = indices[q]
+                dist[q + 1] = dist[q]
+                q -= 1
+            indices[q + 1] = kj
+            dist[q + 1] = kd
+
+
+@njit
+def _half_pairs(x, y, r2, order, start, nx, ny, pa, pb, pd, write):
+    """Unordered pairs (i, j) closer than sqrt(r2), each once: a point's own cell (later
+    points only) and four forward cells. Counts them, and with ``write`` stores them."""
+    m = 0
+    for cy in range(ny):
+        for cx in range(nx):
+            c = cy * nx + cx
+            for s in range(start[c], start[c + 1]):
+                i = order[s]
+                for nb in range(5):
+                    gx = cx + (0, 1, -1, 0, 1)[nb]
+                    gy = cy + (0, 0, 1, 1, 1)[nb]
+                    if gx < 0 or gx >= nx or gy >= ny:
+                        continue
+                    g = gy * nx + gx
+                    s0 = s + 1 if nb == 0 else start[g]
+                    for t in range(s0, start[g + 1]):
+                        j = order[t]
+                        dx = x[j] - x[i]
+                        dy = y[j] - y[i]
+                        d2 = dx * dx + dy * dy
+                        if d2 < r2:
+                            if write:
+                                pa[m] = i
+                                pb[m] = j
+                                pd[m] = math.sqrt(d2)
+                            m += 1
+    return m
+
+
+@njit
+def neighbours_sorted(x, y, r):
+    """Same answer as ``neighbours_csr(x, y, r, True)``, faster for long rows: each
+    unordered pair is measured once (half stencil) and the rows are put in id order by two
+    stable counting sorts (by sender, then by receiver) instead of one sort per row.
+    ``dist`` of (i, j) and (j, i) are the same bits (x[j] - x[i] = -(x[i] - x[j]))."""
+    n = len(x)
+    cell = search_cell(x, y, r)
+    order, start, nx, ny, x0, y0 = cell_grid(x, y, cell)
+    r2 = r * r
+    ei = np.empty(0, np.int64)
+    m = _half_pairs(x, y, r2, order, start, nx, ny, ei, ei, np.empty(0), False)
+    pa = np.empty(m, np.int64)
+    pb = np.empty(m, np.int64)
+    pd = np.empty(m, np.float64)
+    _half_pairs(x, y, r2, order, start, nx, ny, pa, pb, pd, True)
+    # Both directions (entry e < m is (pa, pb), e >= m is (pb, pa)), sorted by (receiver,
+    # sender): a counting sort by sender, then a stable counting sort by receiver.
+    tot = 2 * m
+    cnt = np.zeros(n + 1, np.int64)
+    for p in range(m):
+        cnt[pa[p] + 1] += 1
+        cnt[pb[p] + 1] += 1
+    for i in range(n):
+        cnt[i + 1] += cnt[i]
+    by_sender = np.empty(tot, np.int64)
+    fill = cnt[:-1].copy()
+    for e in range(tot):
+        snd = pb[e] if e < m else pa[e - m]
+        by_sender[fill[snd]] = e
+        fill[snd] += 1
+    fill = cnt[:-1].copy()
+    indices = np.empty(tot, np.int64)
+    dist = np.empty(tot, np.float64)
+    for q in range(tot):
+        e = by_sender[q]
+        if e < m:
+            rcv = pa[e]
+            snd = pb[e]
+            d = pd[e]
+        else:
+            rcv = pb[e - m]
+            snd = pa[e - m]
+            d = pd[e - m]
+        indices[fill[rcv]] = snd
+        dist[fill[rcv]] = d
+        fill[rcv] += 1
+    return cnt, indices, dist
+
+
+@njit
+def ray_box_t(ox, oy, ux, uy, bx, by, hx, hy):
+    """Slab test, one ray and one box: distance or inf (origin inside: exit distance)."""
+    tn = -np.inf
+    tf = np.inf
+    for ax in range(2):
+        o = ox if ax == 0 else oy
+        u = ux if ax == 0 else uy
+        lo = (bx - hx) if ax == 0 else (by - hy)
+        hi = (bx + hx) if ax == 0 else (by + hy)
+        if u == 0.0:
+            if o < lo or o > hi:
+                return np.inf
+        else:
+            t1 = (lo - o) / u
+            t2 = (hi - o) / u
+            if t1 > t2:
+                t1, t2 = t2, t1
+            tn = max(tn, t1)
+            tf = min(tf, t2)
+    if tn <= tf and tf >= 0:
+        return tn if tn >= 0 else tf
+    return np.inf

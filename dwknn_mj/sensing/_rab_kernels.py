@@ -1,0 +1,146 @@
+"""Compiled (numba) kernels of the range-and-bearing emulator: who hears whom, and the
+noisy messages, packed per receiver.
+
+The numpy references they are tested against are :func:`links_in_range_reference` and
+:func:`messages_reference` in ``sensing/rab.py`` (tests/test_kernels.py).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .._geometry_kernels import neighbours_sorted, njit, ray_box_t
+
+
+@njit
+def rab_visible(x, y, r, radius, boxes, occlusion):
+    """Ordered (receiver, sender) pairs in range (d < r) and in line of sight, sorted by
+    (receiver, sender); also their true distances.
+
+    A robot k blocks the segment i -> j when its centre projects strictly inside the
+    segment and lies closer than ``radius`` to it (bodies do not overlap, so nothing else
+    can reach the segment); boxes block when the slab test meets them before j. Each
+    unordered pair is decided once, from the lower id's side, and mirrored.
+    """
+    indptr, idx, dist = neighbours_sorted(x, y, r + radius)
+    n = len(x)
+    m = len(idx)
+    keep = np.zeros(m, np.bool_)
+    for i in range(n):
+        a0, a1 = indptr[i], indptr[i + 1]
+        for p in range(a0, a1):
+            j = idx[p]
+            d = dist[p]
+            if d >= r:
+                continue
+            if j < i:
+                # Mirror of (j, i), decided when row j was processed: find it in row j.
+                lo, hi = indptr[j], indptr[j + 1]
+                while lo < hi:
+                    mid = (lo + hi) // 2
+                    if idx[mid] < i:
+                        lo = mid + 1
+                    else:
+                        hi = mid
+                keep[p] = keep[lo]
+                continue
+            vis = True
+            if occlusion:
+                ux = (x[j] - x[i]) / max(d, 1e-12)
+                uy = (y[j] - y[i]) / max(d, 1e-12)
+                reach = d + radius  # nothing farther from i can block
+                for q in range(a0, a1):
+                    if dist[q] >= reach:
+                        continue
+                    k = idx[q]
+                    if k == j:
+                        continue
+                    rx = x[k] - x[i]
+                    ry = y[k] - y[i]
+                    proj = rx * ux + ry * uy
+                    perp = rx * uy - ry * ux
+                    if abs(perp) < radius and proj > 0 and proj < d:
+                        vis = False
+                        break
+                if vis:
+                    for b in range(len(boxes)):
+                        t = ray_box_t(x[i], y[i], ux, uy, boxes[b, 0], boxes[b, 1],
+                                      boxes[b, 2], boxes[b, 3])
+                        if t < d:
+                            vis = False
+                            break
+            keep[p] = vis
+    count = 0
+    for p in range(m):
+        if keep[p]:
+            count += 1
+    ri = np.empty(count, np.int64)
+    rj = np.empty(count, np.int64)
+    rd = np.empty(count, np.float64)
+    c = 0
+    for i in range(n):
+        for p in range(indptr[i], indptr[i + 1]):
+            if keep[p]:
+                ri[c] = i
+                rj[c] = idx[p]
+                rd[c] = dist[p]
+                c += 1
+    return ri, rj, rd
+
+
+@njit
+def pack_messages(i, j, rng, bearing, n):
+    """Scatter messages sorted by receiver into padded rows: sender (N, M) (-1 pads),
+    range and bearing (N, M)."""
+    counts = np.zeros(n, np.int64)
+    for p in range(len(i)):
+        counts[i[p]] += 1
+    m = np.max(counts) if n else 0
+    sender = np.full((n, m), -1, np.int64)
+    r_out = np.zeros((n, m))
+    b_out = np.zeros((n, m))
+    fill = np.zeros(n, np.int64)
+    for p in range(len(i)):
+        a = i[p]
+        c = fill[a]
+        sender[a, c] = j[p]
+        r_out[a, c] = rng[p]
+        b_out[a, c] = bearing[p]
+        fill[a] += 1
+    return sender, r_out, b_out
+
+
+@njit
+def rab_messages(x, y, yaw, i, j, lost, length, incl, azim, n):
+    """Noisy range/bearing of the visible pairs (ARGoS recipe), drop the lost ones, and
+    pack into padded rows: sender (N, M), range (N, M), bearing (N, M)."""
+    p = len(i)
+    keep_i = np.empty(p, np.int64)
+    keep_j = np.empty(p, np.int64)
+    rr = np.empty(p)
+    bb = np.empty(p)
+    c = 0
+    cos_yaw = np.cos(yaw)
+    sin_yaw = np.sin(yaw)
+    for q in range(p):
+        if lost[q]:
+            continue
+        a, b = i[q], j[q]
+        wx = x[b] - x[a]
+        wy = y[b] - y[a]
+        ca = cos_yaw[a]
+        sa = sin_yaw[a]
+        dx = ca * wx + sa * wy
+        dy = -sa * wx + ca * wy
+        si = math.sin(incl[q])
+        sx = dx + length[q] * si * math.cos(azim[q])
+        sy = dy + length[q] * si * math.sin(azim[q])
+        sz = length[q] * math.cos(incl[q])
+        keep_i[c] = a
+        keep_j[c] = b
+        rr[c] = math.sqrt(sx * sx + sy * sy + sz * sz)
+        bb[c] = math.atan2(sy, sx)
+        c += 1
+    return pack_messages(keep_i[:c], keep_j[:c], rr[:c], bb[:c], n)

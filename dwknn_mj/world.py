@@ -40,8 +40,13 @@ def yaw_quat(yaw: float) -> list[float]:
     return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
 
 
-def build_spec(cfg: RunConfig, poses: np.ndarray) -> mujoco.MjSpec:
-    """The world as an MjSpec: arena sized to ``cfg.arena`` and one robot per pose."""
+def build_spec(cfg: RunConfig, poses: np.ndarray, sensors: bool = True) -> mujoco.MjSpec:
+    """The world as an MjSpec: arena sized to ``cfg.arena`` and one robot per pose.
+
+    ``sensors=False`` leaves out the 24 proximity sites and rangefinders of each robot:
+    they change nothing in the dynamics, but MuJoCo computes every site's frame at every
+    substep (3600 frames at N = 150). The dynamic backend's own ray caster needs only
+    their body-frame offsets (:func:`prox_ring`)."""
     mdir = models_dir()
     spec = mujoco.MjSpec.from_file(str(mdir / "arena.xml"))
     spec.option.timestep = cfg.dynamic.timestep
@@ -66,6 +71,12 @@ def build_spec(cfg: RunConfig, poses: np.ndarray) -> mujoco.MjSpec:
     # GROUP into small specs, and the groups into the arena: 1.6 s for N = 1000. Names come
     # out as fbNNNN/<element>: the robot's prefix is "NNNN/", its group's "fb".
     robot = mujoco.MjSpec.from_file(str(mdir / "footbot.xml"))
+    if not sensors:
+        for sensor in list(robot.sensors):
+            robot.delete(sensor)
+        for site in list(robot.sites):
+            if site.name.startswith("prox_"):
+                robot.delete(site)
     body = robot.body("footbot")
     spec.copy_during_attach = True  # one robot spec, attached as independent copies
     poses = np.asarray(poses, dtype=float)
@@ -91,6 +102,18 @@ def write_mjcf(cfg: RunConfig, poses: np.ndarray, path: str | Path) -> Path:
     tmp.write_text(xml)
     tmp.replace(path)
     return path
+
+
+def prox_ring() -> tuple[np.ndarray, np.ndarray]:
+    """Body-frame origins (R, 3) and unit directions (R, 3) of the proximity rays: the
+    positions and +z axes of the ``prox_NN`` sites of models/footbot.xml, in order."""
+    m = mujoco.MjModel.from_xml_path(str(models_dir() / "footbot.xml"))
+    ids = sorted((m.site(k).name, k) for k in range(m.nsite) if m.site(k).name.startswith("prox_"))
+    pos = np.array([m.site_pos[k] for _, k in ids])
+    mat = np.empty((len(ids), 9))
+    for row, (_, k) in enumerate(ids):
+        mujoco.mju_quat2Mat(mat[row], m.site_quat[k])
+    return pos, np.ascontiguousarray(mat[:, [2, 5, 8]])
 
 
 def root_qpos_addresses(model: mujoco.MjModel, n: int) -> np.ndarray:

@@ -4,10 +4,14 @@ Wheel rim speeds become velocity-servo targets (rad/s); MuJoCo advances
 ``dt / timestep`` substeps with sensors disabled, then the proximity rays are evaluated
 once, at the end of the control step. Two ways to evaluate them, same rays:
 
-``raycast`` (default)  MuJoCo ``mj_ray`` from each rangefinder site along its +z, with the
-                        rangefinder's semantics (own body excluded), cast only for rays
-                        that an analytic broadphase (discs and boxes, 1 cm margin) says
-                        may hit something in range. The others cannot hit and read inf.
+``raycast`` (default)  the rangefinder's rays (from each prox site along its +z, own body
+                        excluded) cast by a compiled kernel against the chassis cylinders
+                        of the robots within reach (a cell list) and the nearby walls and
+                        obstacles: O(N). While some robot tilts more than 8 degrees
+                        (``_dynamic_kernels.FAST_TILT_DEG``), MuJoCo's ``mj_ray`` casts
+                        every ray instead. The model then carries no prox sites or
+                        rangefinders (MuJoCo would update 24 site frames per robot at
+                        every substep for nothing).
 ``rangefinder``        MuJoCo's own 24 x N rangefinder sensors (``mj_sensorPos``). Exact
                         by definition, but every ray tests every geom: at N = 150 this
                         alone costs about 16 ms per control step on this machine.
@@ -26,11 +30,12 @@ import mujoco
 import numpy as np
 
 from ..config import RunConfig
-from ..geometry import arena_boxes, proximity_candidates
-from ..world import build_spec, robot_prefix, root_qpos_addresses, set_planar_poses
+from ..geometry import WALL_HEIGHT, arena_boxes
+from ..world import build_spec, prox_ring, robot_prefix, root_qpos_addresses, set_planar_poses
+from ._dynamic_kernels import FAST_TILT_DEG, ring_frames, ring_rays
 from .base import PhysicsError, State
 
-BROADPHASE_MARGIN = 0.01  # m
+REACH_MARGIN = 0.05  # m added to the planar reach of the rays (tilt moves chassis and sites)
 ESCAPE_MARGIN = 0.05  # m beyond the wall's outer face counts as out of the arena
 
 
@@ -51,7 +56,8 @@ class DynamicBackend:
 
     # -- model -----------------------------------------------------------------------------
     def _compile(self, poses: np.ndarray) -> None:
-        spec = build_spec(self.cfg, poses)
+        rangefinders = self.cfg.dynamic.proximity == "rangefinder"
+        spec = build_spec(self.cfg, poses, sensors=rangefinders)
         m = spec.compile()
         m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
         self.model, self.data = m, mujoco.MjData(m)
@@ -63,13 +69,21 @@ class DynamicBackend:
                              for i in range(n)])
         self.wheel_dof = np.array([[m.joint(robot_prefix(i) + s).dofadr[0]
                                     for s in ("wheel_left", "wheel_right")] for i in range(n)])
-        self.sites = np.array([[m.site(f"{robot_prefix(i)}prox_{k:02d}").id
-                                for k in range(self.robot.n_prox)] for i in range(n)])
-        self.sensadr = np.array([[m.sensor(f"{robot_prefix(i)}prox_{k:02d}").adr[0]
-                                  for k in range(self.robot.n_prox)] for i in range(n)])
-        chassis = {m.geom(robot_prefix(i) + "bumper").id for i in range(n)}
-        self._chassis = np.zeros(m.ngeom, dtype=bool)
-        self._chassis[list(chassis)] = True
+        if rangefinders:
+            self.sensadr = np.array([[m.sensor(f"{robot_prefix(i)}prox_{k:02d}").adr[0]
+                                      for k in range(self.robot.n_prox)] for i in range(n)])
+        self.ring_pos, self.ring_dir = prox_ring()
+        self.chassis = np.array([m.geom(robot_prefix(i) + "chassis").id for i in range(n)])
+        c = int(self.chassis[0]) if n else 0
+        self.chassis_radius, self.chassis_half = (float(v) for v in m.geom_size[c, :2])
+        self.box_lo = np.column_stack([self.boxes[:, :2] - self.boxes[:, 2:], np.zeros(len(self.boxes))])
+        self.box_hi = np.column_stack([self.boxes[:, :2] + self.boxes[:, 2:],
+                                       np.full(len(self.boxes), WALL_HEIGHT)])
+        self.fast_tilt_cos = math.cos(math.radians(FAST_TILT_DEG))
+        self._tilt = np.ones(n)
+        bumpers = {m.geom(robot_prefix(i) + "bumper").id for i in range(n)}
+        self._bumper = np.zeros(m.ngeom, dtype=bool)
+        self._bumper[list(bumpers)] = True
 
     # -- interface -------------------------------------------------------------------------
     def reset(self, poses: np.ndarray, seed: int = 0) -> State:
@@ -113,6 +127,7 @@ class DynamicBackend:
         m, d = self.model, self.data
         mujoco.mj_kinematics(m, d)  # site frames at the post-step state, for the rays
         tilt = self._check_health()
+        self._tilt = tilt
         pose = self.poses()
         v = d.qvel
         speed = v[self.dadr] * np.cos(pose[:, 2]) + v[self.dadr + 1] * np.sin(pose[:, 2])
@@ -134,7 +149,7 @@ class DynamicBackend:
             return 0, 0.0
         c = d.contact
         g1, g2 = c.geom1[: d.ncon], c.geom2[: d.ncon]
-        mask = self._chassis[g1] | self._chassis[g2]
+        mask = self._bumper[g1] | self._bumper[g2]
         if not np.any(mask):
             return 0, 0.0
         return int(mask.sum()), float(max(0.0, -np.min(c.dist[: d.ncon][mask])))
@@ -150,16 +165,25 @@ class DynamicBackend:
     def _raycast(self, pose: np.ndarray) -> np.ndarray:
         m, d = self.model, self.data
         rng = self.robot.prox_range
-        cand = proximity_candidates(pose, self.angles, self.robot.body_radius, rng, self.boxes,
-                                    BROADPHASE_MARGIN)
-        out = np.full(cand.shape, np.inf)
+        if self.n == 0:
+            return np.full((0, len(self.ring_pos)), np.inf)
+        body_pos = d.xpos[self.body]
+        body_mat = d.xmat[self.body]
+        if np.all(self._tilt >= self.fast_tilt_cos):
+            r_s = self.robot.body_radius
+            return ring_rays(body_pos, body_mat, self.ring_pos, self.ring_dir,
+                             d.geom_xpos[self.chassis], d.geom_xmat[self.chassis],
+                             self.chassis_radius, self.chassis_half, self.box_lo, self.box_hi,
+                             rng, 2 * r_s + rng + REACH_MARGIN, r_s + rng + REACH_MARGIN)
+        # Some robot tilts: let MuJoCo cast every ray against every geom.
+        org, vec = ring_frames(body_pos, body_mat, self.ring_pos, self.ring_dir)
+        out = np.full(org.shape[:2], np.inf)
         gid = self._geomid
-        for i, k in zip(*np.nonzero(cand), strict=True):
-            s = self.sites[i, k]
-            vec = d.site_xmat[s, [2, 5, 8]]
-            dist = mujoco.mj_ray(m, d, d.site_xpos[s], vec, None, 1, int(self.body[i]), gid)
-            if 0 <= dist < rng:
-                out[i, k] = dist
+        for i in range(self.n):
+            for k in range(org.shape[1]):
+                dist = mujoco.mj_ray(m, d, org[i, k], vec[i, k], None, 1, int(self.body[i]), gid)
+                if 0 <= dist < rng:
+                    out[i, k] = dist
         return out
 
     def _check_health(self) -> np.ndarray:

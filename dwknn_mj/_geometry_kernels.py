@@ -10,10 +10,9 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
-njit = numba.njit(cache=True, nogil=True)
+from ._jit import njit
 
 
 @njit

@@ -1,10 +1,10 @@
-"""Compiled (numba) kernels of the controller and the metrics, not yet moved beside them.
+"""Compiled (numba) kernels of the metrics, not yet moved beside them.
 
 The other stages' kernels live beside the stage they serve: cell lists and the slab test
 in ``_geometry_kernels.py``, the RAB in ``sensing/_rab_kernels.py``, the backends in
-``backends/_kinematic_kernels.py`` and ``backends/_dynamic_kernels.py``. What remains here
-(SPH density, K selection, ground-truth density, link components and link metrics) moves
-to the controller and metrics modules with their owners.
+``backends/_kinematic_kernels.py`` and ``backends/_dynamic_kernels.py``, DW-KNN's in
+``control/_dwknn_kernels.py``. What remains here (ground-truth density, link components
+and link metrics) moves beside the metrics with their owner.
 
 numba is a hard dependency: ``HAVE_NUMBA`` stays True and remains only for the callers
 that still test it.
@@ -93,55 +93,3 @@ def link_metrics(x, y, links, h, d0):
     if count == 0:
         return np.nan, np.nan
     return s_w / count, s_e / count
-
-
-@njit
-def select_k(weights, ranges, sender, k):
-    """Same contract as control.selection.select_k: per row, the columns of the K messages
-    with the smallest (weight, range, sender id), -1 where fewer; O(M K) per row."""
-    n, m = sender.shape
-    out = np.full((n, k), -1, np.int64)
-    for i in range(n):
-        filled = 0
-        for c in range(m):
-            s = sender[i, c]
-            if s < 0:
-                continue
-            w, d = weights[i, c], ranges[i, c]
-            # Insert c into the sorted prefix out[i, :filled] (at most k kept).
-            pos = filled
-            while pos > 0:
-                q = out[i, pos - 1]
-                wq, dq, sq = weights[i, q], ranges[i, q], sender[i, q]
-                if w < wq or (w == wq and (d < dq or (d == dq and s < sq))):
-                    pos -= 1
-                else:
-                    break
-            if pos >= k:
-                continue
-            last = min(filled, k - 1)
-            for t in range(last, pos, -1):
-                out[i, t] = out[i, t - 1]
-            out[i, pos] = c
-            if filled < k:
-                filled += 1
-    return out
-
-
-@njit
-def sph_density(ranges, sender, h):
-    """Same as control.sph.sph_density with valid = sender >= 0; (N,)."""
-    n, m = sender.shape
-    sigma = 10.0 / (7.0 * math.pi * h * h)
-    rho = np.zeros(n)
-    for i in range(n):
-        s = 0.0
-        for c in range(m):
-            if sender[i, c] < 0:
-                continue
-            q = abs(ranges[i, c]) / h
-            a = max(2.0 - q, 0.0)
-            b = max(1.0 - q, 0.0)
-            s += 0.25 * a * a * a - b * b * b
-        rho[i] = sigma * s
-    return rho

@@ -98,8 +98,11 @@ def resolve_overlaps_reference(pos: np.ndarray, radius: float, boxes: np.ndarray
 class KinematicBackend:
     """Ideal differential drive with disc collisions and analytic rays."""
 
-    def __init__(self, cfg: RunConfig):
+    sensors = frozenset({"proximity", "wheel_speeds"})
+
+    def __init__(self, cfg: RunConfig, sensors: frozenset[str] = frozenset({"proximity"})):
         self.cfg = cfg
+        self.wanted = frozenset(sensors) & self.sensors
         self.n = cfg.n
         self.robot = cfg.robot
         self.boxes = arena_boxes(cfg.arena.width, cfg.arena.height, cfg.arena.obstacles)
@@ -109,10 +112,13 @@ class KinematicBackend:
 
     def _state(self, speed: np.ndarray, info: dict) -> State:
         t0 = time.perf_counter()
-        prox = proximity_rays(np.ascontiguousarray(self.pose[:, 0]),
-                              np.ascontiguousarray(self.pose[:, 1]),
-                              np.ascontiguousarray(self.pose[:, 2]), self.angles,
-                              self.robot.body_radius, self.robot.prox_range, self.boxes)
+        if "proximity" not in self.wanted:
+            prox = None
+        else:
+            prox = proximity_rays(np.ascontiguousarray(self.pose[:, 0]),
+                                  np.ascontiguousarray(self.pose[:, 1]),
+                                  np.ascontiguousarray(self.pose[:, 2]), self.angles,
+                                  self.robot.body_radius, self.robot.prox_range, self.boxes)
         info["t_proximity"] = time.perf_counter() - t0
         return State(self.time, self.pose.copy(), speed, prox, info)
 

@@ -16,7 +16,8 @@ import math
 
 import numpy as np
 
-from ._geometry_kernels import neighbours_csr, njit
+from ._geometry_kernels import neighbours_csr
+from ._jit import njit
 
 HAVE_NUMBA = True
 

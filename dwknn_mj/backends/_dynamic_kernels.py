@@ -19,7 +19,8 @@ import math
 
 import numpy as np
 
-from .._geometry_kernels import neighbours_csr, njit
+from .._geometry_kernels import neighbours_csr
+from .._jit import njit
 
 FAST_TILT_DEG = 8.0
 

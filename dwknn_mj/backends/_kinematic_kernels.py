@@ -13,7 +13,8 @@ import math
 
 import numpy as np
 
-from .._geometry_kernels import neighbours_csr, njit, ray_box_t
+from .._geometry_kernels import neighbours_csr, ray_box_t
+from .._jit import njit
 
 
 @njit

@@ -11,7 +11,8 @@ import math
 
 import numpy as np
 
-from .._geometry_kernels import neighbours_sorted, njit, ray_box_t
+from .._geometry_kernels import neighbours_sorted, ray_box_t
+from .._jit import njit
 
 
 @njit

@@ -171,3 +171,59 @@ def test_150_robots_on_random_commands_stay_healthy():
         assert np.all(np.abs(st.pose[:, 0]) < w2) and np.all(np.abs(st.pose[:, 1]) < h2)
     assert np.all(b.tilt_cos() > math.cos(math.radians(10)))
     assert deepest < 0.005
+
+
+@pytest.mark.parametrize("seed, lo, hi", [(0, -0.1, 0.2), (1, -0.1, 0.2), (2, -0.1, 0.2),
+                                          (0, -0.2272, 0.2272)])
+def test_a_quarter_of_the_timestep_moves_20_s_of_random_driving_by_under_a_centimetre(seed, lo,
+                                                                                      hi):
+    # Issue 14's convergence criterion, at the shipped timestep: a new command every 0.1 s.
+    ts = make_config().dynamic.timestep
+    ends = []
+    for t in (ts, ts / 4):
+        b = one_robot(timestep=t)
+        rng = np.random.default_rng(seed)
+        for _ in range(200):
+            st = b.step(rng.uniform(lo, hi, (1, 2)))
+        ends.append(st.pose[0, :2])
+    assert np.linalg.norm(ends[0]) > 0.3  # it really drove somewhere
+    assert np.linalg.norm(ends[0] - ends[1]) < 0.01
+
+
+def _tilt(b, i, deg):
+    """Tip robot i by ``deg`` about its body x axis, lifted so that it stays above the floor."""
+    import mujoco
+
+    q = b.data.qpos
+    a = b.qadr[i]
+    yaw = b.poses()[i, 2]
+    half = math.radians(deg) / 2
+    # q = yaw about z, then roll about the body x axis.
+    qz = np.array([math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)])
+    qx = np.array([math.cos(half), math.sin(half), 0, 0])
+    out = np.zeros(4)
+    mujoco.mju_mulQuat(out, qz, qx)
+    q[a + 3:a + 7] = out
+    q[a + 2] = 0.02
+    mujoco.mj_forward(b.model, b.data)
+
+
+def test_rays_agree_with_rangefinders_also_when_a_robot_tilts():
+    from dwknn_mj.backends import dynamic
+    from dwknn_mj.backends._dynamic_kernels import FAST_TILT_DEG
+
+    poses = np.array([[0.0, 0.0, 0.0], [2 * R_S + 0.05, 0.01, 0.4], [-2 * R_S - 0.04, 0.0, 2.0],
+                      [0.0, 2 * R_S + 0.06, -1.0]])
+    for deg in (FAST_TILT_DEG / 2, 3 * FAST_TILT_DEG):  # fast path, then the mj_ray fallback
+        out = {}
+        for mode in ("raycast", "rangefinder"):
+            b = DynamicBackend(make_config(n=4, k=1, backend="dynamic", proximity=mode))
+            b.reset(poses)
+            _tilt(b, 1, deg)
+            st = b._state()
+            out[mode] = st.proximity
+        a, c = out["raycast"], out["rangefinder"]
+        assert np.array_equal(np.isinf(a), np.isinf(c))
+        assert np.allclose(a[np.isfinite(a)], c[np.isfinite(c)], atol=1e-9)
+        assert np.isfinite(a).sum() >= 6
+    assert dynamic.REACH_MARGIN > 0

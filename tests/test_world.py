@@ -53,3 +53,24 @@ def test_obstacles_become_boxes():
     cfg = make_config(n=1, k=1, obstacles=[[1.0, 1.0, 0.2, 0.3]])
     m = build_spec(cfg, np.zeros((1, 3))).compile()
     assert m.geom("obstacle_0").size[:2] == pytest.approx([0.2, 0.3])
+
+
+def test_a_world_without_proximity_sites_has_the_same_physics():
+    from dwknn_mj.world import prox_ring
+
+    cfg = make_config(n=6, k=1, width=3.0, height=3.0)
+    poses = np.array([[0.5 * i - 1.2, 0.1 * i, 0.3 * i] for i in range(6)])
+    runs = []
+    for sensors in (True, False):
+        m = build_spec(cfg, poses, sensors=sensors).compile()
+        d = mujoco.MjData(m)
+        d.ctrl[:] = np.linspace(-4, 6, m.nu)
+        mujoco.mj_step(m, d, 300)
+        runs.append((m, d.qpos.copy()))
+    assert runs[0][0].nsite == 6 * 25 and runs[1][0].nsite == 6 and runs[1][0].nsensor == 0
+    assert np.array_equal(runs[0][1], runs[1][1])
+    pos, dirs = prox_ring()
+    ang = np.radians(7.5 + 15 * np.arange(24))
+    assert pos == pytest.approx(np.column_stack([0.085036758 * np.cos(ang),
+                                                 0.085036758 * np.sin(ang), np.full(24, 0.06)]))
+    assert dirs == pytest.approx(np.column_stack([np.cos(ang), np.sin(ang), np.zeros(24)]))

@@ -63,6 +63,9 @@ def measure(backend: str, n: int, steps: int = 200, repeats: int = 3) -> dict:
     for k in STAGES:
         out[f"{k}_ms"] = per_step[k]
     out["other_ms"] = total - sum(per_step[k] for k in STAGES)
+    # Per robot: flat across N when a stage grows in proportion to N (cell lists).
+    out["proximity_us_per_robot"] = per_step["proximity"] * 1000.0 / n
+    out["rab_us_per_robot"] = per_step["rab"] * 1000.0 / n
     out["python_share"] = (total - per_step["physics"] - per_step["proximity"]) / total
     return out
 
@@ -70,7 +73,7 @@ def measure(backend: str, n: int, steps: int = 200, repeats: int = 3) -> dict:
 def format_table(rows: list[dict]) -> str:
     head = (f"{'backend':<10}{'N':>6}{'ms/step':>9}{'robot-steps/s':>15}{'RTF':>7}"
             f"{'2000 st [s]':>12}{'physics':>9}{'prox':>7}{'rab':>7}{'ctrl':>7}{'metr':>7}"
-            f"{'other':>7}{'python':>8}{'setup s':>8}{'peak MB':>9}")
+            f"{'other':>7}{'python':>8}{'setup s':>8}{'peak MB':>9}{'prox/N us':>10}{'rab/N us':>9}")
     lines = [head, "-" * len(head)]
     for r in rows:
         lines.append(
@@ -78,7 +81,8 @@ def format_table(rows: list[dict]) -> str:
             f"{r['real_time_factor']:>7.1f}{r['run_2000_steps_s']:>12.1f}{r['physics_ms']:>9.2f}"
             f"{r['proximity_ms']:>7.2f}{r['rab_ms']:>7.2f}{r['controller_ms']:>7.2f}"
             f"{r['metrics_ms']:>7.2f}{r['other_ms']:>7.2f}{100 * r['python_share']:>7.0f}%"
-            f"{r['setup_s']:>8.2f}{r['peak_mb']:>9.0f}")
+            f"{r['setup_s']:>8.2f}{r['peak_mb']:>9.0f}{r['proximity_us_per_robot']:>10.2f}"
+            f"{r['rab_us_per_robot']:>9.2f}")
     return "\n".join(lines)
 
 
@@ -102,7 +106,8 @@ def run_bench(backends: list[str], sizes: list[int], steps: int | None = None,
     print(f"medians of {repeats} runs each; per control step (0.1 s "
           "simulated). physics = backend stepping (MuJoCo, or arcs + collisions), prox = "
           "proximity rays, python = share of the step outside physics and rays; setup = model "
-          "build and reset, once per run, not in the per-step figures.")
+          "build and reset, once per run, not in the per-step figures; prox/N and rab/N = "
+          "microseconds per robot per step (flat in N when they grow in proportion to N).")
     print(format_table(rows))
     if csv_path:
         Path(csv_path).parent.mkdir(parents=True, exist_ok=True)

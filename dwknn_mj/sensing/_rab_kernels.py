@@ -14,6 +14,8 @@ import numpy as np
 from .._geometry_kernels import neighbours_sorted, ray_box_t
 from .._jit import njit
 
+BOX_MARGIN = 1e-6  # m: boxes this close to a segment's bounding box get the exact test
+
 
 @njit
 def rab_visible(x, y, r, radius, boxes, occlusion):
@@ -29,8 +31,17 @@ def rab_visible(x, y, r, radius, boxes, occlusion):
     n = len(x)
     m = len(idx)
     keep = np.zeros(m, np.bool_)
+    width = 0
+    for i in range(n):
+        width = max(width, indptr[i + 1] - indptr[i])
+    rx = np.empty(width)  # candidate blockers relative to the receiver, one row at a time
+    ry = np.empty(width)
     for i in range(n):
         a0, a1 = indptr[i], indptr[i + 1]
+        if occlusion:
+            for q in range(a0, a1):
+                rx[q - a0] = x[idx[q]] - x[i]
+                ry[q - a0] = y[idx[q]] - y[i]
         for p in range(a0, a1):
             j = idx[p]
             d = dist[p]
@@ -51,24 +62,30 @@ def rab_visible(x, y, r, radius, boxes, occlusion):
             if occlusion:
                 ux = (x[j] - x[i]) / max(d, 1e-12)
                 uy = (y[j] - y[i]) / max(d, 1e-12)
-                reach = d + radius  # nothing farther from i can block
-                for q in range(a0, a1):
-                    if dist[q] >= reach:
-                        continue
-                    k = idx[q]
-                    if k == j:
-                        continue
-                    rx = x[k] - x[i]
-                    ry = y[k] - y[i]
-                    proj = rx * ux + ry * uy
-                    perp = rx * uy - ry * ux
-                    if abs(perp) < radius and proj > 0 and proj < d:
-                        vis = False
-                        break
+                # Every other neighbour of i is a candidate (one farther than d + radius
+                # cannot pass the test). No early exit: the loop is branch-free and
+                # vectorises, which beats sorting by distance to stop early.
+                hits = 0
+                for q in range(a1 - a0):
+                    proj = rx[q] * ux + ry[q] * uy
+                    perp = rx[q] * uy - ry[q] * ux
+                    hits += np.int64((abs(perp) < radius) and (proj > 0) and (proj < d))
+                # j itself passes the test when rounding puts its projection below d.
+                jx, jy = rx[p - a0], ry[p - a0]
+                proj = jx * ux + jy * uy
+                perp = jx * uy - jy * ux
+                hits -= np.int64((abs(perp) < radius) and (proj > 0) and (proj < d))
+                vis = hits == 0
                 if vis:
+                    # Boxes: only those touching the segment's bounding box (grown by
+                    # BOX_MARGIN, far above rounding) can block; the slab test decides.
+                    sx0, sx1 = min(x[i], x[j]) - BOX_MARGIN, max(x[i], x[j]) + BOX_MARGIN
+                    sy0, sy1 = min(y[i], y[j]) - BOX_MARGIN, max(y[i], y[j]) + BOX_MARGIN
                     for b in range(len(boxes)):
-                        t = ray_box_t(x[i], y[i], ux, uy, boxes[b, 0], boxes[b, 1],
-                                      boxes[b, 2], boxes[b, 3])
+                        bx, by, hx, hy = boxes[b, 0], boxes[b, 1], boxes[b, 2], boxes[b, 3]
+                        if bx + hx < sx0 or bx - hx > sx1 or by + hy < sy0 or by - hy > sy1:
+                            continue
+                        t = ray_box_t(x[i], y[i], ux, uy, bx, by, hx, hy)
                         if t < d:
                             vis = False
                             break

@@ -4,7 +4,8 @@ Robots are discs of radius ``r_s`` (upright cylinders seen from above); walls an
 obstacles are axis-aligned boxes ``[cx, cy, half_x, half_y]``. Neighbour search uses a
 k-d tree (``scipy.spatial.cKDTree``), so every function here costs O(N log N) plus the
 number of close pairs, never O(N^2). These numpy versions are the readable reference; the
-per-step hot paths run their compiled twins in ``kernels.py`` (tested to agree).
+per-step hot paths run their compiled twins (``_geometry_kernels.py``, the RAB's and the
+backends' ``_*_kernels.py``), which tests/test_kernels.py checks against them.
 """
 
 from __future__ import annotations
@@ -183,40 +184,3 @@ def clear_of_boxes(pos: np.ndarray, radius: float, boxes: np.ndarray) -> np.ndar
     outside = np.linalg.norm(np.maximum(gap, 0.0), axis=-1)
     inside = np.minimum(np.max(gap, axis=-1), 0.0)
     return outside + inside - radius
-
-
-def proximity_candidates(pose: np.ndarray, angles: np.ndarray, body_radius: float,
-                         max_range: float, boxes: np.ndarray, margin: float) -> np.ndarray:
-    """Conservative broadphase (N, R) bool: rays that may hit something within range.
-
-    A ray is a candidate when its segment [origin, origin + (range + margin) dir] passes
-    within ``body_radius + margin`` of another robot's centre, or ends in or crosses a box
-    grown by ``margin``. Origins inside a body count too, so a slightly tilted or
-    interpenetrating robot is never missed.
-    """
-    n = len(pose)
-    pos = pose[:, :2]
-    a = pose[:, 2:3] + angles[None, :]
-    dirs = np.stack([np.cos(a), np.sin(a)], axis=-1)
-    origins = pos[:, None, :] + body_radius * dirs
-    reach = max_range + margin
-    out = np.zeros((n, len(angles)), dtype=bool)
-    pairs = pairs_within(pos, 2 * body_radius + reach + margin)
-    if len(pairs):
-        i = np.concatenate([pairs[:, 0], pairs[:, 1]])
-        j = np.concatenate([pairs[:, 1], pairs[:, 0]])
-        rel = pos[j][:, None, :] - origins[i]  # (2P, R, 2)
-        t = np.clip(np.sum(rel * dirs[i], axis=-1), 0.0, reach)
-        d2 = np.sum((rel - t[..., None] * dirs[i]) ** 2, axis=-1)
-        near = d2 < (body_radius + margin) ** 2
-        np.logical_or.at(out, i, near)
-    if len(boxes):
-        grown = boxes.copy()
-        grown[:, 2:] += margin
-        gap = np.abs(pos[:, None, :] - boxes[None, :, :2]) - boxes[None, :, 2:]
-        dist = np.linalg.norm(np.maximum(gap, 0.0), axis=-1)
-        ri, bi = np.nonzero(dist < body_radius + reach)
-        if len(ri):
-            t = ray_box(origins[ri], dirs[ri], grown[bi][:, None, :])
-            np.logical_or.at(out, ri, t <= reach)
-    return out

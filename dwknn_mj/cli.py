@@ -1,4 +1,5 @@
-"""The ``dwknn`` command: model | run | render | figure2 | sweep | plot | compare | bench.
+"""The ``dwknn`` command: model | run | render | figure2 | sweep | plot | validate | compare |
+export | bench.
 
 Bad input (an unknown option, a parameter out of range, an output folder in the way)
 prints one message naming the problem and exits with code 2 before anything is written.
@@ -7,6 +8,9 @@ prints one message naming the problem and exits with code 2 before anything is w
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
+import math
 import signal
 import sys
 import time
@@ -24,35 +28,11 @@ from .config import (
     parse_set,
     validate,
 )
+from .progress import Progress
+from .reference import REFERENCES
 
 EXIT_BAD_INPUT = 2
 EXIT_PHYSICS = 3
-
-
-class Progress:
-    """A one-line progress bar on a terminal; silent elsewhere."""
-
-    def __init__(self, label: str, enabled: bool | None = None):
-        self.label = label
-        self.enabled = sys.stderr.isatty() if enabled is None else enabled
-        self.t0 = time.perf_counter()
-        self.last = 0.0
-
-    def __call__(self, done: int, total: int) -> None:
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        if now - self.last < 0.2 and done < total:
-            return
-        self.last = now
-        frac = done / max(total, 1)
-        el = now - self.t0
-        eta = el / frac - el if frac > 0 else float("nan")
-        bar = "#" * int(30 * frac)
-        sys.stderr.write(f"\r{self.label} [{bar:<30}] {done}/{total}  {el:5.1f}s  ETA {eta:5.1f}s ")
-        if done >= total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
 
 
 def _config_args(p: argparse.ArgumentParser, backend_default: str | None = None) -> None:
@@ -77,13 +57,61 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     return validate(apply_sources(RunConfig(), [toml, sets, flags]))
 
 
-def default_out(cfg: RunConfig) -> Path:
-    from .sweep import run_name
+PAPER_DENSITY = 150 / 60.0  # robots per m^2: the paper's largest swarm in its 10 m x 6 m arena
+ID_NAMES = {"backend", "n", "k", "seed"}  # always in a run folder's name
 
-    name = run_name(cfg)
+
+def run_name(cfg: RunConfig) -> str:
+    """The sweep's run id (``<backend>-n<N>[-k<K>]-seed<S>``), prefixed by the controller's
+    name unless it is DW-KNN, plus ``-name=value`` for every other parameter that differs
+    from its default (the controller's own defaults for its parameters), so that runs with
+    different overrides never share a default folder."""
+    from .config import flatten, set_controller
+    from .sweep import run_name as sweep_run_name
+
+    base = sweep_run_name(cfg)
     if cfg.controller.name != "dwknn":
-        name = f"{cfg.controller.name.replace('/', '_').replace(':', '_')}-{name}"
-    return Path("runs") / name
+        base = f"{cfg.controller.name.replace('/', '_').replace(':', '_')}-{base}"
+    reference = RunConfig()
+    set_controller(reference, cfg.controller.name)
+    now, default = flatten(cfg.to_dict()), flatten(reference.to_dict())
+    leaves = [k.rsplit(".", 1)[-1] for k in default]
+    extra = []
+    for key in sorted(now):
+        leaf = key.rsplit(".", 1)[-1]
+        if leaf in ID_NAMES or key == "controller.name" or now[key] == default.get(key):
+            continue
+        name = {"range": "Dr"}.get(leaf, leaf) if leaves.count(leaf) == 1 else key
+        v = now[key]
+        text = f"{v:g}" if isinstance(v, float) else \
+            json.dumps(v, separators=(",", ":")) if isinstance(v, list) else str(v)
+        extra.append(f"{name}={text}".replace("/", "_").replace(" ", ""))
+    tail = "-".join(extra)
+    if len(tail) > 120:  # a long list of overrides: a stable digest instead
+        tail = "overrides-" + hashlib.sha1(tail.encode()).hexdigest()[:10]
+    return base + (f"-{tail}" if tail else "")
+
+
+def default_out(cfg: RunConfig) -> Path:
+    """The run folder used without --out: ``runs/<run_name(cfg)>``."""
+    return Path("runs") / run_name(cfg)
+
+
+def scale_arena(cfg: RunConfig, density: float) -> RunConfig:
+    """Resize the arena to hold ``cfg.n`` robots at ``density`` per m^2, keeping the
+    paper's 10 : 6 aspect (the benchmark does the same beyond N = 150)."""
+    if not (math.isfinite(density) and density > 0):
+        raise ConfigError(f"parameter 'density' = {density} is not allowed; allowed: robots "
+                          "per m^2 > 0")
+    defaults = RunConfig().arena
+    if (cfg.arena.width, cfg.arena.height) != (defaults.width, defaults.height):
+        raise ConfigError("--density sets the arena size, which is already set "
+                          f"({cfg.arena.width:g} m x {cfg.arena.height:g} m); allowed: one of "
+                          "--density or arena.width/arena.height")
+    area = cfg.n / density
+    cfg.arena.width = round(math.sqrt(area * 10 / 6), 3)
+    cfg.arena.height = round(area / cfg.arena.width, 3)
+    return validate(cfg)
 
 
 # -- commands ------------------------------------------------------------------------------
@@ -91,8 +119,16 @@ def cmd_model(args: argparse.Namespace) -> int:
     from .simulation import initial_poses
     from .world import write_mjcf
 
-    cfg = config_from_args(args)
+    # As config_from_args, for the options that shape the world.
+    toml = load_toml(args.config) if args.config else {}
+    flags = {k: v for k, v in (("n", args.n), ("seed", args.seed)) if v is not None}
+    cfg = apply_sources(RunConfig(), [toml, parse_set(args.set or []), flags])
+    if hasattr(cfg.controller.params, "k"):  # K does not shape the world; keep it valid
+        cfg.controller.params.k = max(1, min(cfg.controller.params.k, cfg.n - 1))
+    validate(cfg)
     out = Path(args.out)
+    if out.is_dir():
+        raise ConfigError(f"--out '{out}' is a directory; allowed: a file name (FILE.xml)")
     if out.exists() and not args.overwrite:
         raise ConfigError(f"--out '{out}' exists; pass --overwrite to replace it")
     write_mjcf(cfg, initial_poses(cfg), out)
@@ -107,7 +143,9 @@ def _summary(run, out: Path, wall: float) -> str:
     k = getattr(cfg.controller.params, "k", None)
     lines = [
         f"dwknn run: {cfg.backend} backend, controller {cfg.controller.name}, N = {cfg.n}"
-        f"{'' if k is None else f', K = {k}'}, {cfg.steps} steps, seed {cfg.seed}",
+        f"{'' if k is None else f', K = {k}'}, {cfg.steps} steps, seed {cfg.seed}, arena "
+        f"{cfg.arena.width:g} m x {cfg.arena.height:g} m "
+        f"({cfg.n / (cfg.arena.width * cfg.arena.height):.2f} robots per m^2)",
         f"  wall time {wall:.1f} s, real-time factor {sim_time / max(wall, 1e-9):.1f}, "
         f"{cfg.n * cfg.steps / max(wall, 1e-9):,.0f} robot-steps/s",
         "  metric                start       end",
@@ -173,6 +211,11 @@ def _run(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
     from .simulation import simulate
 
     cfg = config_from_args(args)
+    if args.density is not None:
+        scale_arena(cfg, args.density)
+        if not args.quiet:
+            print(f"dwknn run: arena scaled to {cfg.arena.width:g} m x {cfg.arena.height:g} m "
+                  f"for N = {cfg.n} at {args.density:g} robots per m^2 (--density)", flush=True)
     out = Path(args.out) if args.out else default_out(cfg)
     check_output_dir(out, args.overwrite)
     video = None
@@ -205,8 +248,17 @@ def _run(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
         if video:
             video.abort()
         return 130
+    except BaseException:  # anything else: no half-written video either
+        if video:
+            video.abort()
+        raise
     wall = time.perf_counter() - t0
-    write_run(run, out, extra={"wall_time_s": wall})
+    try:
+        write_run(run, out, extra={"wall_time_s": wall})
+    except BaseException:
+        if video:
+            video.abort()
+        raise
     if video:
         video.close()
     if not args.quiet:
@@ -217,19 +269,30 @@ def _run(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
 
 
 def cmd_render(args: argparse.Namespace) -> int:
-    from .render.video import render_run
+    from .render.video import RenderInterrupted, render_run
 
-    n = render_run(args.run_dir, args.out, fps=args.fps, every=args.every, width=args.width,
-                   height=args.height, cameras=args.camera, trails=args.trails,
-                   links=not args.no_links, overwrite=args.overwrite, show_rays=args.show_rays)
-    print(f"wrote {n} frames to {args.out}")
+    progress = Progress(f"render {Path(args.out).name}", enabled=None if not args.quiet else False,
+                        unit="frames")
+    try:
+        n = render_run(args.run_dir, args.out, fps=args.fps, every=args.every, width=args.width,
+                       height=args.height, cameras=args.camera, trails=args.trails,
+                       links=not args.no_links, overwrite=args.overwrite,
+                       show_rays=args.show_rays, colour_by=args.colour_by, labels=args.labels,
+                       progress=progress)
+    except (KeyboardInterrupt, RenderInterrupted):
+        progress.close()
+        print(f"\ndwknn render: interrupted; {args.out} not written", file=sys.stderr)
+        return 130
+    if not args.quiet:
+        print(f"wrote {n} frames to {args.out}")
     return 0
 
 
 def cmd_figure2(args: argparse.Namespace) -> int:
     from .render.figures import figure2
 
-    paths = figure2(args.run_dirs, args.out, steps=tuple(args.steps_at))
+    paths = figure2(args.run_dirs, args.out, steps=args.steps_at, colour_by=args.colour_by,
+                    overwrite=args.overwrite)
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
 
@@ -244,7 +307,15 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 def cmd_plot(args: argparse.Namespace) -> int:
     from .analysis import plot_sweep
 
-    for p in plot_sweep(args.sweep_dir, args.out):
+    for p in plot_sweep(args.sweep_dir, args.out, reference=args.reference, at=args.at):
+        print(f"wrote {p}")
+    return 0
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from .analysis import validate_sweep
+
+    for p in validate_sweep(args.sweep_dir, args.reference, at=args.at, out=args.out):
         print(f"wrote {p}")
     return 0
 
@@ -252,8 +323,21 @@ def cmd_plot(args: argparse.Namespace) -> int:
 def cmd_compare(args: argparse.Namespace) -> int:
     from .analysis import compare
 
-    for p in compare(args.sweep_dir, args.out, what=args.what):
+    def warn(line: str) -> None:
+        print(f"dwknn compare: warning: {line}", file=sys.stderr)
+
+    for p in compare(args.sweep_dir, args.out, what=args.what, baseline=args.baseline, warn=warn):
         print(f"wrote {p}")
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from .export import export
+
+    paths = export(args.path, args.out, fmt=args.format, overwrite=args.overwrite,
+                   quiet=args.quiet)
+    if not args.quiet:
+        print("wrote " + ", ".join(str(p) for p in paths))
     return 0
 
 
@@ -277,14 +361,22 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("model", help="write the generated MJCF world of N foot-bots")
-    _config_args(p)
+    p.add_argument("--config", metavar="FILE.toml", help="TOML file of parameters (arena, dynamic)")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="override one parameter (repeatable), e.g. --set arena.width=12")
+    p.add_argument("-n", "--robots", type=int, dest="n", help="number of robots N")
+    p.add_argument("--seed", type=int, help="random seed (the initial poses)")
     p.add_argument("--out", required=True, metavar="FILE.xml")
     p.add_argument("--overwrite", action="store_true")
     p.set_defaults(func=cmd_model)
 
     p = sub.add_parser("run", help="run one simulation and write a run folder")
     _config_args(p)
-    p.add_argument("--out", metavar="DIR", help="run folder (default runs/<backend>-n<N>-k<K>-seed<S>)")
+    p.add_argument("--out", metavar="DIR", help="run folder (default runs/<backend>-n<N>-k<K>-"
+                   "seed<S>, then -name=value for each parameter set away from its default)")
+    p.add_argument("--density", type=float, nargs="?", const=PAPER_DENSITY, default=None,
+                   metavar="PER_M2", help="scale the arena (10:6) to hold N robots at this many "
+                   f"per m^2 (bare: the paper's {PAPER_DENSITY:g}, N = 150 in 10 m x 6 m)")
     p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
     p.add_argument("--video", metavar="FILE.mp4|gif", help="render while running")
     p.add_argument("--quiet", action="store_true")
@@ -295,19 +387,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("run_dir")
     p.add_argument("--out", required=True, metavar="FILE.mp4|gif")
     p.add_argument("--camera", action="append", choices=("top", "perspective", "follow"),
-                   help="camera (repeatable: several cameras tile one frame); default top")
+                   help="top (orthographic, overhead), perspective (whole arena at 50 deg) or "
+                   "follow (the swarm up close); repeatable: several cameras tile one frame; "
+                   "default top")
     p.add_argument("--trails", type=int, default=0, metavar="STEPS", help="trail length in steps")
-    p.add_argument("--no-links", action="store_true", help="hide the DW-KNN links")
+    p.add_argument("--no-links", action="store_true", help="hide the links (drawn when the run "
+                   "recorded a links array)")
+    p.add_argument("--colour-by", "--color-by", dest="colour_by", metavar="NAME",
+                   help="colour robots by this per-robot array of the run (default: density "
+                   "when recorded; 'none' for one plain colour)")
+    p.add_argument("--labels", action="store_true", help="write each robot's id beside it")
     p.add_argument("--show-rays", action="store_true",
-                   help="draw the 24 proximity rays and sites (slow: off by default)")
+                   help="draw the 24 proximity rays of every robot (slow: off by default)")
     p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress, no summary line")
     _video_args(p)
     p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("figure2", help="the paper's Figure 2 snapshots from run folders")
     p.add_argument("run_dirs", nargs="+")
     p.add_argument("--out", required=True, metavar="PREFIX", help="writes PREFIX.png and PREFIX.pdf")
-    p.add_argument("--steps-at", type=int, nargs="+", default=[0, 400, 1200, 2000])
+    p.add_argument("--steps-at", type=int, nargs="+", default=None, metavar="STEP",
+                   help="steps to show (default: 0, 20 %%, 60 %% and 100 %% of each run, the "
+                   "paper's 0, 400, 1200, 2000 for 2000 steps); every step must be in every run")
+    p.add_argument("--colour-by", "--color-by", dest="colour_by", metavar="NAME",
+                   help="colour robots by this per-robot array (e.g. density; default: one colour)")
+    p.add_argument("--overwrite", action="store_true", help="replace existing PREFIX.png/.pdf")
     p.set_defaults(func=cmd_figure2)
 
     p = sub.add_parser("sweep", help="run a grid of runs from a TOML file (resumable)")
@@ -321,13 +426,42 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plot", help="Figure 3, Figure 2 and summary tables of a sweep")
     p.add_argument("sweep_dir")
     p.add_argument("--out", metavar="DIR", help="default SWEEP_DIR/plots")
+    p.add_argument("--reference", choices=REFERENCES,
+                   help="also draw the reference band into Figure 3 and write the validation report")
+    p.add_argument("--at", type=int, nargs="+", metavar="STEP",
+                   help="control steps of the summary tables (default 400 1200 2000, or 1/5, 3/5 "
+                   "and the end of shorter runs)")
     p.set_defaults(func=cmd_plot)
 
-    p = sub.add_parser("compare", help="kinematic vs dynamic, or DW-KNN vs KNN, of a sweep")
+    p = sub.add_parser("validate", help="where each backend's median falls against the ARGoS "
+                       "quartiles")
     p.add_argument("sweep_dir")
-    p.add_argument("--what", choices=("backend", "selection"), default="backend")
+    p.add_argument("--reference", choices=REFERENCES, default="argos")
+    p.add_argument("--at", type=int, nargs="+", metavar="STEP",
+                   help="control steps, multiples of 10 (default 400 1200 2000)")
+    p.add_argument("--out", metavar="DIR", help="default SWEEP_DIR/plots")
+    p.set_defaults(func=cmd_validate)
+
+    p = sub.add_parser("compare", help="paired differences along one grid key (backend, "
+                       "controller, or any other), paired by seed")
+    p.add_argument("sweep_dir")
+    p.add_argument("--what", default="backend", metavar="KEY",
+                   help="backend, controller, or any key the grid varies (default backend)")
+    p.add_argument("--baseline", metavar="VALUE",
+                   help="the value the others are compared with (default: kinematic, DW-KNN, "
+                   "else the lowest)")
     p.add_argument("--out", metavar="DIR", help="default SWEEP_DIR/compare-<what>")
     p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("export", help="a run or sweep as long-form tables (CSV or Parquet)")
+    p.add_argument("path", metavar="RUN_DIR|SWEEP_DIR")
+    p.add_argument("--format", choices=("csv", "parquet"), default="csv")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="folder for robots.<fmt> (per run, step, robot), metrics.<fmt> (per run, "
+                   "step) and runs.<fmt> (parameters per run)")
+    p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("bench", help="speed benchmark: ms/step, robot-steps/s, RTF, memory")
     p.add_argument("--backends", nargs="+", default=list(BACKENDS), choices=BACKENDS)
@@ -342,17 +476,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from .render.gl import RenderUnavailable, check_gl_name, select_gl
     from .results import OutputError
 
-    if args.command == "render" or getattr(args, "video", None):
-        # MuJoCo fixes its GL backend when first imported: choose it before anything does.
-        from .render.gl import RenderUnavailable, select_gl
-
-        try:
+    try:
+        check_gl_name()  # importing mujoco with a bad MUJOCO_GL raises: say so in one line
+        if args.command == "render" or getattr(args, "video", None):
+            # MuJoCo fixes its GL backend when first imported: choose it before anything does.
             select_gl()
-        except RenderUnavailable as exc:
-            print(f"dwknn {args.command}: error: {exc}", file=sys.stderr)
-            return EXIT_BAD_INPUT
+    except RenderUnavailable as exc:
+        print(f"dwknn {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
         return int(args.func(args) or 0)
     except (ConfigError, OutputError, FileNotFoundError) as exc:

@@ -81,8 +81,8 @@ def format_table(rows: list[dict]) -> str:
             f"{r['real_time_factor']:>7.1f}{r['run_2000_steps_s']:>12.1f}{r['physics_ms']:>9.2f}"
             f"{r['proximity_ms']:>7.2f}{r['rab_ms']:>7.2f}{r['controller_ms']:>7.2f}"
             f"{r['metrics_ms']:>7.2f}{r['other_ms']:>7.2f}{100 * r['python_share']:>7.0f}%"
-            f"{r['setup_s']:>8.2f}{r['peak_mb']:>9.0f}{r['proximity_us_per_robot']:>10.2f}"
-            f"{r['rab_us_per_robot']:>9.2f}")
+            f"{r['setup_s']:>8.2f}{r['peak_mb']:>9.0f}{r['proximity_ms'] * 1000 / r['n']:>10.2f}"
+            f"{r['rab_ms'] * 1000 / r['n']:>9.2f}")
     return "\n".join(lines)
 
 

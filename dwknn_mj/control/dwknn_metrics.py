@@ -20,9 +20,9 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from .._geometry_kernels import neighbours_csr
 from .._jit import njit
 from ..geometry import pairs_within
-from ..kernels import neighbours_csr
 from .sph import m4_kernel
 
 COLUMNS = ("fw", "amde", "link_clusters", "link_largest")

@@ -1,0 +1,356 @@
+"""Learning and optimisation environments over both backends (needs the ``rl`` extra).
+
+Two forms, one simulator underneath (a :class:`~dwknn_mj.simulation.Simulation` driven by
+external actions, so physics, sensing and seeding are exactly those of ``dwknn run``):
+
+:class:`SwarmVecEnv`   batched, in Gymnasium's vector conventions (VMAS-style): the N robots
+                       are the N sub-environments of one shared policy; ``reset`` gives
+                       observations (N, D) float32, ``step(actions (N, 2))`` gives
+                       observations, rewards (N,), terminations (N,), truncations (N,), infos.
+:class:`SwarmParallelEnv`  PettingZoo ``ParallelEnv``: one agent per robot (``robot_0`` ..),
+                       a thin adapter over the batched form; made by :func:`parallel_env`.
+
+Both take the keyword arguments of :func:`~dwknn_mj.config.make_config` (``n``, ``k``,
+``backend``, ``seed``, ``steps``, ``width``, ...; ``steps`` is the truncation limit) plus
+the environment's own options:
+
+sensors          observation blocks (see :mod:`dwknn_mj.control.policy`): default
+                 proximity rays, the K nearest RAB messages with a mask (K = the config's
+                 ``k``, or ``messages``), own wheel speeds
+messages         message slots, default the config's ``k`` (3)
+max_wheel_speed  actions are wheel rim speeds [left, right] in +- this, m/s (default 0.3,
+                 about the foot-bot's top speed); actions outside are clipped
+reward           a callable ``reward(state: SwarmState) -> float or (N,)``; default
+                 :func:`negative_dispersion`
+render_mode      None or ``"rgb_array"`` (the offscreen renderer's top view)
+
+Seeding: ``reset(seed=s)`` runs the config with seed ``s`` (placement, RAB noise and loss,
+the same streams as ``dwknn run --seed s``); a ``reset()`` without a seed starts the next
+episode of the last seed's sequence, so a seed fixes every episode after it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+try:
+    import gymnasium
+    from gymnasium.vector import VectorEnv
+    from gymnasium.vector.utils import batch_space
+    from pettingzoo import ParallelEnv
+except ImportError as exc:  # pragma: no cover - the message is the point
+    raise ImportError("dwknn_mj.env needs gymnasium and pettingzoo: "
+                      "pip install 'dwknn-mj[rl]'") from exc
+
+from .config import ConfigError, RunConfig, make_config, validate
+from .control.base import Action, Controller, NoParams, Observation, Requirements
+from .control.policy import DEFAULT_MAX_WHEEL_SPEED, DEFAULT_SENSORS, ObservationEncoder
+from .simulation import Run, Simulation
+
+ENV_OPTIONS = ("sensors", "messages", "max_wheel_speed", "reward", "render_mode",
+               "render_size")
+
+
+@dataclass
+class SwarmState:
+    """What a reward sees after each step: the ground truth of the swarm.
+
+    pose   (N, 3) x, y, yaw, m and rad
+    speed  (N,) measured forward speed, m/s
+    step   control steps done since reset
+    time   simulated time, s
+    cfg    the run's configuration
+    """
+
+    pose: np.ndarray
+    speed: np.ndarray
+    step: int
+    time: float
+    cfg: RunConfig
+
+
+Reward = Callable[[SwarmState], "float | np.ndarray"]
+
+
+def dispersion(pos: np.ndarray) -> float:
+    """Root mean square distance of the robots from their centroid, m."""
+    c = pos - pos.mean(axis=0)
+    return float(np.sqrt(np.mean(c[:, 0] ** 2 + c[:, 1] ** 2)))
+
+
+def negative_dispersion(state: SwarmState) -> float:
+    """The default reward, shared by every robot: minus the swarm's dispersion (root mean
+    square distance from the centroid) in units of the body radius, less that of the
+    tightest packing of N discs (about r sqrt(N / 2) for a hexagonal disc), so that a fully
+    aggregated swarm scores about 0 and a spread one a large negative number. O(N) per
+    step: cheap enough for every step."""
+    r = state.cfg.robot.body_radius
+    n = len(state.pose)
+    packed = math.sqrt(n / (2 * 0.9069))  # hexagonal packing density pi / (2 sqrt 3)
+    return packed - dispersion(state.pose[:, :2]) / r
+
+
+def largest_cluster_fraction(state: SwarmState, gap: float = 0.05) -> float:
+    """Share of the robots in the largest group whose bodies are within ``gap`` m of one
+    another (connected components), in (0, 1]; an alternative reward."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from .geometry import pairs_within
+
+    pos = state.pose[:, :2]
+    n = len(pos)
+    pairs = pairs_within(pos, 2 * state.cfg.robot.body_radius + gap)
+    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])) if len(pairs)
+                   else (np.zeros(0), (np.zeros(0, int), np.zeros(0, int))), shape=(n, n))
+    _, labels = connected_components(g, directed=False)
+    return float(np.bincount(labels).max() / n)
+
+
+class ExternalController(Controller):
+    """Stands for the policy outside: declares the sensors the observation needs; its
+    actions come from ``SwarmVecEnv.step``, never from ``step`` here."""
+
+    name = "external"
+    Params = NoParams
+
+    def __init__(self, params: Any, robot: Any, dt: float, requirements: Requirements):
+        super().__init__(params, robot, dt)
+        self._requirements = requirements
+
+    def requires(self) -> Requirements:
+        return self._requirements
+
+    def step(self, obs: Observation) -> Action:
+        raise RuntimeError("an environment's actions come from env.step(), not the controller")
+
+
+def split_options(kwargs: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(make_config keyword arguments, environment options)."""
+    opts = {k: kwargs[k] for k in ENV_OPTIONS if k in kwargs}
+    return {k: v for k, v in kwargs.items() if k not in ENV_OPTIONS}, opts
+
+
+class SwarmVecEnv(VectorEnv):
+    """The batched environment: N robots, one shared policy (see the module docstring).
+
+    ``cfg`` is a :class:`RunConfig` (else one is made from ``config_kwargs``); after the
+    episode's last step the next ``step`` starts a new episode (Gymnasium's next-step
+    autoreset). ``result()`` returns the finished episode as a :class:`Run` (the same
+    metrics and run folder as ``dwknn run``).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "autoreset_mode": gymnasium.vector.AutoresetMode.NEXT_STEP}
+
+    def __init__(self, cfg: RunConfig | None = None, *, sensors: Sequence[str] = DEFAULT_SENSORS,
+                 messages: int | None = None, max_wheel_speed: float = DEFAULT_MAX_WHEEL_SPEED,
+                 reward: Reward | None = None, render_mode: str | None = None,
+                 render_size: tuple[int, int] = (480, 360), **config_kwargs: Any):
+        if cfg is None:
+            cfg = make_config(**config_kwargs)
+        elif config_kwargs:
+            raise ConfigError(f"pass either cfg or config keywords, not both: {sorted(config_kwargs)}")
+        validate(cfg)
+        if cfg.steps < 1:
+            raise ConfigError(f"parameter 'steps' = {cfg.steps} is not allowed; allowed: an "
+                              "episode of at least 1 step")
+        if render_mode not in (None, "rgb_array"):
+            raise ConfigError(f"parameter 'render_mode' = {render_mode!r} is not allowed; "
+                              "allowed: None or 'rgb_array'")
+        if reward is not None and not callable(reward):
+            raise ConfigError(f"parameter 'reward' = {reward!r} is not allowed; allowed: a "
+                              "callable of a SwarmState")
+        if messages is None:
+            messages = getattr(cfg.controller.params, "k", 3)
+        self.cfg = cfg
+        self.encoder = ObservationEncoder(cfg.robot, sensors, messages, max_wheel_speed)
+        self.reward_fn: Reward = reward or negative_dispersion
+        self.max_wheel_speed = float(max_wheel_speed)
+        self.render_mode = render_mode
+        self.render_size = render_size
+        self.num_envs = cfg.n
+        self.single_observation_space = gymnasium.spaces.Box(
+            self.encoder.low, self.encoder.high, dtype=np.float32)
+        lim = np.full(2, self.max_wheel_speed, dtype=np.float32)
+        self.single_action_space = gymnasium.spaces.Box(-lim, lim, dtype=np.float32)
+        self.observation_space = batch_space(self.single_observation_space, cfg.n)
+        self.action_space = batch_space(self.single_action_space, cfg.n)
+        self.sim: Simulation | None = None
+        self.episode = 0
+        self._seed = cfg.seed
+        self._needs_reset = True
+        self._renderer = None
+        self._last_done: Simulation | None = None
+        if render_mode == "rgb_array":
+            from .render.gl import select_gl
+
+            select_gl()  # before the renderer needs it; a clear error where there is no GL
+
+    # -- the episode -------------------------------------------------------------------
+    def _episode_seed(self) -> int:
+        if self.episode == 0:
+            return self._seed
+        ss = np.random.SeedSequence([self._seed, self.episode])
+        return int(ss.generate_state(1, np.uint64)[0] >> np.uint64(1))
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None
+              ) -> tuple[np.ndarray, dict]:
+        """Start an episode; ``seed`` as in ``dwknn run --seed`` (see the module docstring)."""
+        if seed is not None:
+            if isinstance(seed, (list, tuple)):
+                raise ConfigError("one swarm is one world: reset(seed=...) takes one integer")
+            self._seed = int(seed)
+            self.episode = 0
+        elif self.sim is not None:
+            self.episode += 1
+        if self.sim is not None:
+            self.sim.close()
+        cfg = dataclasses.replace(self.cfg, seed=self._episode_seed())
+        req = self.encoder.requirements()
+        self.sim = Simulation(cfg, controller=ExternalController(NoParams(), cfg.robot, cfg.dt, req))
+        obs = self.sim.reset()
+        self._needs_reset = False
+        self._last_done = None
+        return self.encoder.encode(obs), {}
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                                  dict]:
+        """Apply wheel rim speeds (N, 2) for one control step (0.1 s)."""
+        n = self.num_envs
+        if self.sim is None or self._needs_reset:  # next-step autoreset
+            obs, info = self.reset()
+            return obs, np.zeros(n), np.zeros(n, bool), np.zeros(n, bool), info
+        wheels = np.asarray(actions, dtype=float)
+        if wheels.shape != (n, 2):
+            raise ValueError(f"actions of shape {wheels.shape}; expected (N, 2) = ({n}, 2)")
+        lim = self.max_wheel_speed
+        wheels = np.clip(wheels, -lim, lim)
+        sim = self.sim
+        obs = sim.advance(Action(wheels))
+        state = sim.state
+        t = sim.step_index
+        reward = self.reward_fn(SwarmState(state.pose, state.speed, t, t * self.cfg.dt, sim.cfg))
+        rewards = np.broadcast_to(np.asarray(reward, dtype=float), (n,)).copy()
+        truncated = t >= self.cfg.steps
+        if truncated:
+            sim.advance(Action(np.zeros((n, 2))))  # record the last step; no physics
+            self._needs_reset = True
+            self._last_done = sim
+        return (self.encoder.encode(obs), rewards, np.zeros(n, bool), np.full(n, truncated),
+                {})
+
+    # -- what else users need ------------------------------------------------------------
+    @property
+    def pose(self) -> np.ndarray:
+        """(N, 3) the robots' true poses now."""
+        if self.sim is None:
+            raise RuntimeError("reset() first")
+        return self.sim.state.pose
+
+    def result(self) -> Run:
+        """The finished episode as a :class:`Run` (metrics, trajectory); after truncation."""
+        if self._last_done is None:
+            raise RuntimeError("result() needs a finished episode")
+        return self._last_done.result()
+
+    def render(self) -> np.ndarray | None:
+        """The top view (H, W, 3) uint8 with ``render_mode="rgb_array"``, else None."""
+        if self.render_mode != "rgb_array" or self.sim is None:
+            return None
+        if self._renderer is None:
+            from .render.scene import SwarmRenderer
+
+            w, h = self.render_size
+            self._renderer = SwarmRenderer(self.cfg, w, h, ["top"])
+        step = min(self.sim.step_index, self.cfg.steps)
+        return self._renderer.frame(self.sim.state.pose, None, None, step)
+
+    def close(self, **kwargs: Any) -> None:
+        if self.sim is not None:
+            self.sim.close()
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def vec_env(**kwargs: Any) -> SwarmVecEnv:
+    """The batched environment from ``make_config`` keywords plus environment options."""
+    return SwarmVecEnv(**kwargs)
+
+
+# -- PettingZoo -------------------------------------------------------------------------
+
+class SwarmParallelEnv(ParallelEnv):
+    """PettingZoo's parallel API over :class:`SwarmVecEnv`: agent ``robot_i`` is row i.
+
+    Every agent is truncated together at the step limit; the reward is the batched
+    form's (the default, shared by all). ``state()`` is the (N, 3) true poses.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "name": "dwknn_swarm_v0", "is_parallelizable": True}
+
+    def __init__(self, **kwargs: Any):
+        self.vec = SwarmVecEnv(**kwargs)
+        self.render_mode = self.vec.render_mode
+        self.possible_agents = [f"robot_{i}" for i in range(self.vec.num_envs)]
+        self.agents: list[str] = []
+        self._obs_spaces = {a: gymnasium.spaces.Box(self.vec.encoder.low, self.vec.encoder.high,
+                                                    dtype=np.float32) for a in self.possible_agents}
+        lim = np.full(2, self.vec.max_wheel_speed, dtype=np.float32)
+        self._act_spaces = {a: gymnasium.spaces.Box(-lim, lim, dtype=np.float32)
+                            for a in self.possible_agents}
+
+    def observation_space(self, agent: str) -> gymnasium.spaces.Box:
+        """The same object every time (PettingZoo seeds spaces per agent)."""
+        return self._obs_spaces[agent]
+
+    def action_space(self, agent: str) -> gymnasium.spaces.Box:
+        return self._act_spaces[agent]
+
+    def reset(self, seed: int | None = None, options: dict | None = None
+              ) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
+        obs, _ = self.vec.reset(seed=seed, options=options)
+        self.agents = list(self.possible_agents)
+        return dict(zip(self.agents, obs, strict=True)), {a: {} for a in self.agents}
+
+    def step(self, actions: dict[str, np.ndarray]):
+        if not self.agents:
+            raise RuntimeError("step() after the episode ended; reset() first")
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise ValueError(f"no action for {missing[0]} (every robot acts every step)")
+        wheels = np.stack([np.asarray(actions[a], dtype=float) for a in self.possible_agents])
+        obs, rew, term, trunc, _ = self.vec.step(wheels)
+        agents = self.agents
+        out = (dict(zip(agents, obs, strict=True)),
+               dict(zip(agents, rew.tolist(), strict=True)),
+               dict(zip(agents, term.tolist(), strict=True)),
+               dict(zip(agents, trunc.tolist(), strict=True)),
+               {a: {} for a in agents})
+        if trunc.any() or term.any():
+            self.agents = []
+        return out
+
+    def state(self) -> np.ndarray:
+        return self.vec.pose.copy()
+
+    def render(self) -> np.ndarray | None:
+        return self.vec.render()
+
+    def close(self) -> None:
+        self.vec.close()
+
+    def result(self) -> Run:
+        """The finished episode as a :class:`Run`."""
+        return self.vec.result()
+
+
+def parallel_env(**kwargs: Any) -> SwarmParallelEnv:
+    """The PettingZoo ParallelEnv from ``make_config`` keywords plus environment options."""
+    return SwarmParallelEnv(**kwargs)

@@ -1,4 +1,4 @@
-"""The ``dwknn`` command: model | run | render | figure2 | sweep | plot | compare | bench.
+"""The ``dwknn`` command: model | run | view | render | figure2 | sweep | plot | compare | bench.
 
 Bad input (an unknown option, a parameter out of range, an output folder in the way)
 prints one message naming the problem and exits with code 2 before anything is written.
@@ -220,6 +220,56 @@ def _run(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
     return 0
 
 
+_RUN_OPTIONS = ("config", "n", "k", "steps", "seed", "backend", "controller", "out")
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    with _StopOnSigterm() as stop:
+        return _view(args, stop)
+
+
+def _view(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
+    from .backends import PhysicsError
+    from .control import ControllerError
+    from .viewer import ViewerUnavailable, view_live, view_replay
+
+    if not (args.speed > 0 and np.isfinite(args.speed)):
+        raise ConfigError(f"parameter 'speed' = {args.speed} is not allowed; allowed: a "
+                          "finite factor > 0 (1 = real time)")
+    if args.hold is not None and not args.hold >= 0:
+        raise ConfigError(f"parameter 'hold' = {args.hold} is not allowed; allowed: seconds "
+                          ">= 0, or inf")
+    # With --steps the viewer closes on its own at the end; otherwise it stays open.
+    hold = args.hold if args.hold is not None else (0.0 if args.steps is not None else np.inf)
+    try:
+        if args.run_dir:
+            given = [f"--{o}" for o in _RUN_OPTIONS if getattr(args, o, None) is not None]
+            given += ["--set"] if args.set else []
+            given += ["--rays"] if args.rays else []
+            if given:
+                raise ConfigError(f"{', '.join(given)}: a replay shows the saved run as it is; "
+                                  "run options apply to live runs only")
+            view_replay(args.run_dir, speed=args.speed, paused=args.paused,
+                        links=not args.no_links, hold=hold, stop=stop.check)
+            return 0
+        cfg = config_from_args(args)
+        out = Path(args.out) if args.out else None
+        view_live(cfg, speed=args.speed, paused=args.paused, links=not args.no_links,
+                  rays=args.rays, hold=hold, out=out, overwrite=args.overwrite, stop=stop.check)
+        return 0
+    except ViewerUnavailable as exc:
+        print(f"dwknn view: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except (PhysicsError, ControllerError) as exc:
+        what = "physics failure" if isinstance(exc, PhysicsError) else "controller failure"
+        where = f"; recorded in {args.out}/status.json" if args.out else ""
+        print(f"dwknn view: {what}: {exc}{where}", file=sys.stderr)
+        return EXIT_PHYSICS
+    except (KeyboardInterrupt, _Terminated):
+        print("\ndwknn view: interrupted; no results written", file=sys.stderr)
+        return 130
+
+
 def cmd_render(args: argparse.Namespace) -> int:
     from .render.video import render_run
 
@@ -307,6 +357,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true")
     _video_args(p)
     p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("view", help="watch a run live in MuJoCo's viewer, or replay a run folder")
+    p.add_argument("run_dir", nargs="?", metavar="RUN_DIR", help="replay this run folder")
+    _config_args(p)
+    p.add_argument("--speed", type=float, default=1.0, help="times real time (default 1)")
+    p.add_argument("--paused", action="store_true", help="start paused (Space runs)")
+    p.add_argument("--rays", action="store_true", help="draw the proximity rays (live only)")
+    p.add_argument("--no-links", action="store_true", help="hide the links (a picked robot's stay)")
+    p.add_argument("--hold", type=float, metavar="SECONDS",
+                   help="keep the window open this long after the last step (default: close "
+                        "at once when --steps is given, else stay until the window is closed)")
+    p.add_argument("--out", metavar="DIR", help="write the run folder on exit (live only)")
+    p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
+    p.set_defaults(func=cmd_view)
 
     p = sub.add_parser("figure2", help="the paper's Figure 2 snapshots from run folders")
     p.add_argument("run_dirs", nargs="+")

@@ -1,0 +1,450 @@
+"""``dwknn view``: the swarm live (or a saved run replayed) in MuJoCo's interactive viewer.
+
+The viewer shows the same MJCF world that runs and videos use (``world.build_spec``),
+posed each control step from the run: on the dynamic backend the whole MuJoCo state
+(tilt and wheel angles included) is copied over, on the kinematic backend the planar
+poses are. The view is a copy: nothing done in the window (dragging a body, say) reaches
+the run. Overlays are drawn into the viewer's ``user_scn``: links (any controller that
+records ``links``), density colours (``density``), optionally the proximity rays; the
+step, time and speed are written in the corner. Double-click a robot (the viewer's own
+pick) to see its id, links and density; its links turn cyan.
+
+Keys (the viewer's own where they exist): Space pause / resume, Right arrow one step
+while paused, ``-`` / ``=`` halve / double the speed, Tab and Shift+Tab the viewer's
+panels, ``[`` / ``]`` and Esc its cameras. Pacing is real time times ``speed``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from .config import ConfigError, RunConfig
+
+LINK_RGBA = np.array([1.0, 0.45, 0.0, 1.0], dtype=np.float32)
+SELECTED_RGBA = np.array([0.0, 0.85, 1.0, 1.0], dtype=np.float32)
+RAY_HIT_RGBA = np.array([1.0, 0.1, 0.1, 0.9], dtype=np.float32)
+RAY_FREE_RGBA = np.array([0.2, 0.7, 0.2, 0.35], dtype=np.float32)
+LINK_RADIUS = 0.012  # m
+LINK_Z = 0.16  # m, above the top plates
+KEY_SPACE, KEY_RIGHT, KEY_MINUS, KEY_EQUAL = 32, 262, 45, 61
+NO_DISPLAY_HINT = ("render a video instead: dwknn run ... --video run.mp4, or "
+                   "dwknn render RUN_DIR --out run.mp4")
+
+
+class ViewerUnavailable(RuntimeError):
+    """No display to open a window on."""
+
+
+def check_display() -> None:
+    """Raise :class:`ViewerUnavailable` unless a window can be opened here."""
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise ViewerUnavailable(f"no display (DISPLAY is not set); {NO_DISPLAY_HINT}")
+    try:
+        import glfw
+    except ImportError as exc:
+        raise ViewerUnavailable(f"the viewer needs the glfw package ({exc}); "
+                                f"{NO_DISPLAY_HINT}") from exc
+    previous = glfw.ERROR_REPORTING
+    glfw.ERROR_REPORTING = "ignore"
+    try:
+        ok = glfw.init()
+        if ok:
+            glfw.terminate()
+    finally:
+        glfw.ERROR_REPORTING = previous
+    if not ok:
+        shown = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+        raise ViewerUnavailable(f"no display: cannot open a window on '{shown}'; "
+                                f"{NO_DISPLAY_HINT}")
+
+
+class Pacer:
+    """Real-time pacing with pause, single step and a speed factor (set from the key
+    callback, which runs on the viewer's thread)."""
+
+    def __init__(self, dt: float, speed: float = 1.0, paused: bool = False):
+        self.dt = dt
+        self.speed = speed
+        self.paused = paused
+        self.single = 0
+        self._anchor: tuple[float, int] | None = None
+        self.lock = threading.Lock()
+
+    def key(self, keycode: int) -> None:
+        with self.lock:
+            if keycode == KEY_SPACE:
+                self.paused = not self.paused
+            elif keycode == KEY_RIGHT and self.paused:
+                self.single += 1
+            elif keycode == KEY_MINUS:
+                self.speed = max(self.speed / 2, 1 / 64)
+            elif keycode == KEY_EQUAL:
+                self.speed = min(self.speed * 2, 1024.0)
+            else:
+                return
+            self._anchor = None  # re-anchor the clock after any change
+
+    def may_step(self) -> bool:
+        """True when the next step may go (not paused, or a single step asked for)."""
+        with self.lock:
+            if not self.paused:
+                return True
+            if self.single:
+                self.single -= 1
+                self._anchor = None
+                return True
+            return False
+
+    def wait(self, step: int, alive: Callable[[], bool]) -> None:
+        """Sleep until step ``step`` is due at real time x speed."""
+        with self.lock:
+            if self._anchor is None:
+                self._anchor = (time.perf_counter(), step)
+            t0, s0 = self._anchor
+            due = t0 + (step - s0) * self.dt / self.speed
+        while alive():
+            left = due - time.perf_counter()
+            if left <= 0:
+                return
+            time.sleep(min(left, 0.02))
+
+
+class SwarmScene:
+    """The display world and the overlays of one frame."""
+
+    def __init__(self, cfg: RunConfig, links: bool = True, rays: bool = False):
+        import mujoco
+
+        from .render.scene import density_colours
+        from .world import build_spec, robot_prefix, root_qpos_addresses
+
+        self.mj = mujoco
+        self.cfg = cfg
+        self.show_links = links
+        self.show_rays = rays
+        self._density_colours = density_colours
+        self.model = build_spec(cfg, np.zeros((cfg.n, 3))).compile()
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self.qadr = root_qpos_addresses(m, cfg.n)
+        self.chassis = np.array([m.geom(robot_prefix(i) + "chassis").id for i in range(cfg.n)])
+        roots = {m.body(robot_prefix(i) + "footbot").id: i for i in range(cfg.n)}
+        # Any body of a robot (chassis, wheels) -> that robot's index.
+        self.robot_of_body = np.full(m.nbody, -1)
+        for b in range(m.nbody):
+            self.robot_of_body[b] = roots.get(int(m.body_rootid[b]), -1)
+        h = getattr(cfg.controller.params, "h", 0.75)
+        self.density_max = 6.0 * 10.0 / (7.0 * math.pi * h ** 2)  # as in videos
+        self.default_rgba = m.geom_rgba[self.chassis].copy()
+        self.camera = m.camera("top").id
+        self.angles = np.asarray(cfg.robot.prox_angles())
+
+    def pose(self, pose: np.ndarray, qpos: np.ndarray | None = None) -> None:
+        """Pose the display world: a full MuJoCo state when given (dynamic backend), else
+        planar poses on the floor."""
+        from .world import set_planar_poses
+
+        if qpos is not None and qpos.shape == self.data.qpos.shape:
+            self.data.qpos[:] = qpos
+        else:
+            set_planar_poses(self.data.qpos, self.qadr, pose)
+        self.mj.mj_kinematics(self.model, self.data)
+
+    def colour(self, density: np.ndarray | None) -> None:
+        self.model.geom_rgba[self.chassis] = (self.default_rgba if density is None else
+                                              self._density_colours(density, self.density_max))
+
+    def _capsule(self, scn, a, b, radius, rgba) -> None:
+        if scn.ngeom >= scn.maxgeom:
+            return
+        g = scn.geoms[scn.ngeom]
+        mj = self.mj
+        mj.mjv_initGeom(g, mj.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.eye(3).ravel(),
+                        rgba)
+        mj.mjv_connector(g, mj.mjtGeom.mjGEOM_CAPSULE, radius, a, b)
+        scn.ngeom += 1
+
+    def overlays(self, scn, pose: np.ndarray, links: np.ndarray | None,
+                 proximity: np.ndarray | None, selected: int) -> None:
+        """Refill the viewer's user scene: links (the selected robot's cyan), rays."""
+        scn.ngeom = 0
+        if links is not None and (self.show_links or selected >= 0):
+            i, kk = np.nonzero(links >= 0)
+            j = links[i, kk]
+            for a, b in zip(i.tolist(), j.tolist(), strict=True):
+                mine = selected in (a, b)
+                if not (self.show_links or mine):
+                    continue
+                pa = np.array([pose[a, 0], pose[a, 1], LINK_Z])
+                pb = np.array([pose[b, 0], pose[b, 1], LINK_Z + (0.002 if mine else 0.0)])
+                self._capsule(scn, pa, pb, LINK_RADIUS * (1.6 if a == selected else 1.0),
+                              SELECTED_RGBA if a == selected else LINK_RGBA)
+        if self.show_rays and proximity is not None:
+            r, reach = self.cfg.robot.body_radius, self.cfg.robot.prox_range
+            z = self.cfg.robot.prox_elevation
+            ang = pose[:, 2:3] + self.angles[None, :]
+            c, s = np.cos(ang), np.sin(ang)
+            hit = np.isfinite(proximity)
+            length = np.where(hit, proximity, reach)
+            for i in range(len(pose)):
+                for k in range(len(self.angles)):
+                    a = np.array([pose[i, 0] + r * c[i, k], pose[i, 1] + r * s[i, k], z])
+                    b = a + length[i, k] * np.array([c[i, k], s[i, k], 0.0])
+                    self._capsule(scn, a, b, 0.002, RAY_HIT_RGBA if hit[i, k] else RAY_FREE_RGBA)
+
+
+def _texts(step: int, steps: int, dt: float, pacer: Pacer, selected: int,
+           telemetry: dict[str, np.ndarray], finished: bool) -> list[tuple]:
+    import mujoco
+
+    state = "finished" if finished else ("paused" if pacer.paused else "running")
+    left = "step\ntime\nspeed\n"
+    right = f"{step} / {steps}\n{step * dt:.1f} s\n{pacer.speed:g}x {state}\n"
+    out = [(mujoco.mjtFontScale.mjFONTSCALE_150, mujoco.mjtGridPos.mjGRID_TOPLEFT, left, right)]
+    if selected >= 0:
+        lines_l, lines_r = [f"robot {selected}"], [""]
+        links = telemetry.get("links")
+        if links is not None:
+            ids = [int(j) for j in links[selected] if j >= 0]
+            lines_l.append("links")
+            lines_r.append(" ".join(map(str, ids)) or "none")
+        dens = telemetry.get("density")
+        if dens is not None:
+            lines_l.append("density")
+            lines_r.append(f"{float(dens[selected]):.2f} m^-2")
+        out.append((mujoco.mjtFontScale.mjFONTSCALE_150, mujoco.mjtGridPos.mjGRID_BOTTOMLEFT,
+                    "\n".join(lines_l), "\n".join(lines_r)))
+    return out
+
+
+class _TextPoster(threading.Thread):
+    """Hands the latest overlay text to the viewer from a thread of its own: the viewer's
+    ``set_texts`` waits for its render thread (a frame of software GL can take 0.2 s), and
+    the run must not wait with it. Only the newest text is kept."""
+
+    def __init__(self, handle):
+        super().__init__(daemon=True, name="dwknn-view-texts")
+        self.handle = handle
+        self.cond = threading.Condition()
+        self.pending = None
+        self.stopped = False
+
+    def post(self, texts: list[tuple]) -> None:
+        with self.cond:
+            self.pending = texts
+            self.cond.notify()
+
+    def run(self) -> None:
+        while True:
+            with self.cond:
+                while self.pending is None and not self.stopped:
+                    self.cond.wait()
+                if self.stopped:
+                    return
+                texts, self.pending = self.pending, None
+            try:
+                self.handle.set_texts(texts)
+            except Exception:  # the window went away under us: nothing left to label
+                return
+
+    def stop(self) -> None:
+        with self.cond:
+            self.stopped = True
+            self.cond.notify()
+        self.join(timeout=5.0)
+
+
+class Window:
+    """The passive viewer window around a :class:`SwarmScene`."""
+
+    def __init__(self, scene: SwarmScene, pacer: Pacer):
+        import mujoco
+        import mujoco.viewer
+
+        self.scene = scene
+        self.pacer = pacer
+        before = set(threading.enumerate())
+        self.handle = mujoco.viewer.launch_passive(scene.model, scene.data, key_callback=pacer.key,
+                                                   show_left_ui=False, show_right_ui=False)
+        self._threads = [t for t in threading.enumerate() if t not in before]
+        with self.handle.lock():
+            self.handle.cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+            self.handle.cam.fixedcamid = scene.camera
+            # As in videos: no rangefinder lines or ring sites (the rays overlay is ours),
+            # the visual geom groups only.
+            opt = self.handle.opt
+            opt.flags[mujoco.mjtVisFlag.mjVIS_RANGEFINDER] = False
+            opt.sitegroup[:] = 0
+            opt.geomgroup[:] = [1, 1, 1, 0, 0, 0]
+        self.texts = _TextPoster(self.handle)
+        self.texts.start()
+
+    def alive(self) -> bool:
+        return self.handle is not None and self.handle.is_running()
+
+    def selected(self) -> int:
+        body = int(self.handle.perturb.select)
+        return int(self.scene.robot_of_body[body]) if 0 < body < len(self.scene.robot_of_body) else -1
+
+    def show(self, step: int, pose: np.ndarray, telemetry: dict[str, np.ndarray],
+             proximity: np.ndarray | None = None, qpos: np.ndarray | None = None,
+             finished: bool = False) -> None:
+        """Pose the world and the overlays for ``step`` and hand them to the viewer."""
+        if not self.alive():
+            return
+        h = self.handle
+        with h.lock():
+            selected = self.selected()
+            self.scene.pose(pose, qpos)
+            self.scene.colour(telemetry.get("density"))
+            self.scene.overlays(h.user_scn, pose, telemetry.get("links"), proximity, selected)
+        h.sync()
+        self.texts.post(_texts(step, self.scene.cfg.steps, self.scene.cfg.dt, self.pacer,
+                               selected, telemetry, finished))
+
+    def close(self) -> None:
+        """Close the window and wait for the viewer's thread to let go of GL."""
+        if self.handle is None:
+            return
+        self.texts.stop()
+        self.handle.close()
+        self.handle = None
+        for t in self._threads:
+            t.join(timeout=5.0)
+
+
+def _hold(window: Window, seconds: float, refresh: Callable[[], None]) -> None:
+    """Keep the window open ``seconds`` (inf: until it is closed), redrawing for picks."""
+    end = time.perf_counter() + seconds
+    while window.alive() and time.perf_counter() < end:
+        refresh()
+        time.sleep(0.05)
+
+
+def _truncated(sim, recorded: int):
+    """The run of the first ``recorded`` steps of ``sim`` (the window closed early)."""
+    sim.cfg = dataclasses.replace(sim.cfg, steps=recorded - 1)
+    sim.pose = sim.pose[:recorded]
+    sim.telemetry = {k: v[:recorded] for k, v in sim.telemetry.items()}
+    sim.step_index = recorded
+    return sim.result()
+
+
+def view_live(cfg: RunConfig, speed: float = 1.0, paused: bool = False, links: bool = True,
+              rays: bool = False, hold: float = 0.0, out: Path | None = None,
+              overwrite: bool = False, stop: Callable[[], None] | None = None,
+              log: Callable[[str], None] = print) -> int:
+    """Run ``cfg`` live in the viewer; write a run folder to ``out`` at the end (or when the
+    window is closed early: the steps done so far). Returns the number of steps shown."""
+    from .backends import PhysicsError
+    from .control import ControllerError
+    from .results import check_output_dir, write_failure, write_run
+    from .simulation import Simulation
+
+    if out is not None:
+        check_output_dir(out, overwrite)
+    sim = Simulation(cfg)
+    if rays and "proximity" not in sim.requires.sensors:
+        raise ConfigError(f"--rays: controller '{sim.name}' does not sense proximity, so there "
+                          "are no rays to draw")
+    check_display()
+    scene = SwarmScene(cfg, links=links, rays=rays)
+    pacer = Pacer(cfg.dt, speed, paused)
+    window = Window(scene, pacer)
+    run = None
+    step = 0
+    last: dict[str, np.ndarray] = {}
+    try:
+        obs = sim.reset()
+        t_wall = time.perf_counter()
+        while obs is not None and window.alive():
+            if stop is not None:
+                stop()
+            if not pacer.may_step():
+                window.show(step, sim.state.pose, last, sim.state.proximity, _qpos(sim))
+                time.sleep(0.03)
+                continue
+            step = obs.step
+            action = sim.decide(obs)
+            last = action.telemetry
+            window.show(step, sim.state.pose, last, sim.state.proximity, _qpos(sim))
+            pacer.wait(step, window.alive)
+            obs = sim.advance(action)
+        finished = obs is None
+        if finished:
+            run = sim.result()
+            log(f"dwknn view: finished at step {cfg.steps} ({cfg.steps * cfg.dt:.1f} s simulated "
+                f"in {time.perf_counter() - t_wall:.1f} s)")
+            pose_now, qpos_now = sim.state.pose, _qpos(sim)
+            window.show(cfg.steps, pose_now, last, sim.state.proximity, qpos_now, finished=True)
+            _hold(window, hold, lambda: window.show(cfg.steps, pose_now, last,
+                                                    sim.state.proximity, qpos_now, True))
+        elif out is not None and sim.step_index >= 1:
+            run = _truncated(sim, sim.step_index)
+    except (PhysicsError, ControllerError) as exc:
+        what = "physics failure" if isinstance(exc, PhysicsError) else "controller failure"
+        if out is not None:
+            write_failure(cfg, out, "failed", f"{what}: {exc}")
+        raise
+    finally:
+        window.close()
+        sim.close()
+    if out is not None and run is not None:
+        write_run(run, out, extra={"viewer": True})
+        log(f"dwknn view: {run.config.steps} steps written to {out}/")
+    elif out is not None:
+        log("dwknn view: closed before the first step; nothing written")
+    return step
+
+
+def _qpos(sim) -> np.ndarray | None:
+    data = getattr(sim.backend, "data", None)
+    return None if data is None else data.qpos.copy()
+
+
+def view_replay(run_dir: str | Path, speed: float = 1.0, paused: bool = False,
+                links: bool = True, hold: float = 0.0,
+                stop: Callable[[], None] | None = None, log: Callable[[str], None] = print) -> int:
+    """Replay a run folder in the viewer (whatever telemetry it recorded: links and
+    density are drawn when there). Returns the number of steps shown."""
+    from .results import load_run
+
+    run = load_run(run_dir)
+    cfg = RunConfig.from_dict(run["meta"]["config"])
+    pose = run["pose"]
+    names = [k for k in ("links", "density") if k in run]
+    check_display()
+    scene = SwarmScene(cfg, links=links)
+    pacer = Pacer(cfg.dt, speed, paused)
+    window = Window(scene, pacer)
+    last = len(pose) - 1
+    step = 0
+    try:
+        t = 0
+        while t <= last and window.alive():
+            if stop is not None:
+                stop()
+            tele = {k: run[k][t] for k in names}
+            if not pacer.may_step():
+                window.show(t, pose[t], tele)
+                time.sleep(0.03)
+                continue
+            step = t
+            window.show(t, pose[t], tele, finished=t == last)
+            pacer.wait(t, window.alive)
+            t += 1
+        if t > last:
+            log(f"dwknn view: replayed {last} steps of {run_dir}")
+            tele = {k: run[k][last] for k in names}
+            _hold(window, hold, lambda: window.show(last, pose[last], tele, finished=True))
+    finally:
+        window.close()
+    return step

@@ -226,6 +226,14 @@ class SwarmVecEnv(VectorEnv):
         if self.sim is None or self._needs_reset:  # next-step autoreset
             obs, info = self.reset()
             return obs, np.zeros(n), np.zeros(n, bool), np.zeros(n, bool), info
+        obs, reward, truncated = self._step(actions)
+        rewards = np.broadcast_to(np.asarray(reward, dtype=float), (n,)).copy()
+        return obs, rewards, np.zeros(n, bool), np.full(n, truncated), {}
+
+    def _step(self, actions: np.ndarray) -> tuple[np.ndarray, float | np.ndarray, bool]:
+        """One step of a running episode: (observations, the reward as the hook gave it,
+        truncated)."""
+        n = self.num_envs
         wheels = np.asarray(actions, dtype=float)
         if wheels.shape != (n, 2):
             raise ValueError(f"actions of shape {wheels.shape}; expected (N, 2) = ({n}, 2)")
@@ -236,14 +244,12 @@ class SwarmVecEnv(VectorEnv):
         state = sim.state
         t = sim.step_index
         reward = self.reward_fn(SwarmState(state.pose, state.speed, t, t * self.cfg.dt, sim.cfg))
-        rewards = np.broadcast_to(np.asarray(reward, dtype=float), (n,)).copy()
-        truncated = t >= self.cfg.steps
+        truncated = bool(t >= self.cfg.steps)
         if truncated:
             sim.advance(Action(np.zeros((n, 2))))  # record the last step; no physics
             self._needs_reset = True
             self._last_done = sim
-        return (self.encoder.encode(obs), rewards, np.zeros(n, bool), np.full(n, truncated),
-                {})
+        return self.encoder.encode(obs), reward, truncated
 
     # -- what else users need ------------------------------------------------------------
     @property
@@ -320,20 +326,26 @@ class SwarmParallelEnv(ParallelEnv):
         return dict(zip(self.agents, obs, strict=True)), {a: {} for a in self.agents}
 
     def step(self, actions: dict[str, np.ndarray]):
+        """Every agent's wheel speeds (2,) -> observations, rewards, terminations,
+        truncations, infos, each a dict by agent."""
         if not self.agents:
             raise RuntimeError("step() after the episode ended; reset() first")
-        missing = [a for a in self.agents if a not in actions]
-        if missing:
-            raise ValueError(f"no action for {missing[0]} (every robot acts every step)")
-        wheels = np.stack([np.asarray(actions[a], dtype=float) for a in self.possible_agents])
-        obs, rew, term, trunc, _ = self.vec.step(wheels)
+        try:  # np.array of the rows: a quarter of the time of np.stack at N = 50
+            wheels = np.array([actions[a] for a in self.possible_agents], dtype=float)
+        except KeyError as exc:
+            raise ValueError(f"no action for {exc.args[0]} (every robot acts every step)") from exc
+        except ValueError as exc:
+            raise ValueError(f"actions must be wheel speeds of shape (2,) per agent: {exc}") from exc
+        obs, reward, truncated = self.vec._step(wheels)
         agents = self.agents
-        out = (dict(zip(agents, obs, strict=True)),
-               dict(zip(agents, rew.tolist(), strict=True)),
-               dict(zip(agents, term.tolist(), strict=True)),
-               dict(zip(agents, trunc.tolist(), strict=True)),
-               {a: {} for a in agents})
-        if trunc.any() or term.any():
+        if np.ndim(reward) == 0:
+            rewards = dict.fromkeys(agents, float(reward))
+        else:
+            rew = np.broadcast_to(np.asarray(reward, dtype=float), (len(agents),))
+            rewards = dict(zip(agents, rew.tolist(), strict=True))
+        out = (dict(zip(agents, obs, strict=True)), rewards, dict.fromkeys(agents, False),
+               dict.fromkeys(agents, truncated), {a: {} for a in agents})
+        if truncated:
             self.agents = []
         return out
 

@@ -1,7 +1,8 @@
 """Speed of the learning environments against a plain run of the same case.
 
 For N robots on each backend, one episode of S steps is run three ways with the same
-hand-written policy (steer away from what the rays see, towards the nearest message):
+hand-written policy (``dwknn_mj.control.policy.toward_nearest``: steer away from what the
+rays see, towards the nearest message):
 
   simulate   ``simulate(cfg, controller=PolicyController.from_callable(policy, cfg))``
   batched    ``SwarmVecEnv``: ``obs = env.step(policy(obs))``
@@ -27,19 +28,9 @@ import numpy as np
 
 from dwknn_mj.config import make_config
 from dwknn_mj.control.policy import PolicyController
+from dwknn_mj.control.policy import toward_nearest as policy
 from dwknn_mj.env import SwarmVecEnv, parallel_env
 from dwknn_mj.simulation import simulate
-
-
-def policy(obs: np.ndarray) -> np.ndarray:
-    """Turn away from the nearest ray hit; otherwise turn towards the nearest message."""
-    prox = obs[:, :24]
-    bearing = obs[:, 24 + 3]  # nearest message's bearing (K = 3: ranges, bearings, mask)
-    heard = obs[:, 24 + 6] > 0
-    blocked = prox.min(axis=1) < 0.1
-    turn = np.where(blocked, 1.0, np.where(heard, np.clip(bearing, -1.0, 1.0), 0.3))
-    v = np.where(blocked, 0.0, 0.08)
-    return np.column_stack([v - 0.07 * turn, v + 0.07 * turn])
 
 
 def run_simulate(cfg) -> None:

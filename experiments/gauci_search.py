@@ -18,10 +18,11 @@ The sensor: the environment's ``line_of_sight`` block when the backends provide 
 sensor, else this file's own copy of the maths (a ray along the heading from the body's
 edge, unlimited range; it sees a robot if it meets one before a wall), from the true poses.
 
-    python experiments/gauci_search.py [--n 20] [--steps 600] [--generations 8]
-                                       [--population 12] [--seed 0]
+    python experiments/gauci_search.py [--n 20] [--steps 500] [--generations 6]
+                                       [--population 10] [--seed 0]
 
-Default budget: about a minute of search on this project's 2-core machine.
+Default budget: 120 kinematic episodes of 500 steps for the search, then 10 episodes for
+the report (4 of them dynamic): a few minutes on this project's shared 2-core machine.
 """
 
 from __future__ import annotations
@@ -110,9 +111,9 @@ def cross_entropy(n, steps, generations, population, seed, log) -> np.ndarray:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=20)
-    ap.add_argument("--steps", type=int, default=600, help="control steps per episode (0.1 s)")
-    ap.add_argument("--generations", type=int, default=8)
-    ap.add_argument("--population", type=int, default=12)
+    ap.add_argument("--steps", type=int, default=500, help="control steps per episode (0.1 s)")
+    ap.add_argument("--generations", type=int, default=6)
+    ap.add_argument("--population", type=int, default=10)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--test-seeds", type=int, default=3)
     args = ap.parse_args()

@@ -106,9 +106,19 @@ def _cli(*args):
                           text=True, timeout=300)
 
 
+def test_default_policy_aggregates_somewhat():
+    """The hand-written default (towards the nearest message) draws the swarm together."""
+    cfg = make_config(n=12, steps=300, seed=0, controller="policy", width=4.0, height=3.0)
+    run = simulate(cfg)
+    spread = [np.sqrt(np.mean(np.sum((p[:, :2] - p[:, :2].mean(0)) ** 2, 1))) for p in
+              (run.pose[0], run.pose[-1])]
+    assert spread[1] < 0.9 * spread[0], spread
+
+
 def test_cli_errors_are_one_line(tmp_path):
     path = _policy_file(tmp_path)
-    p = _cli("run", "-n", "3", "--steps", "2", "--controller", "policy", "--out", str(tmp_path / "a"))
+    p = _cli("run", "-n", "3", "--steps", "2", "--controller", "policy", "--set", "policy=",
+             "--out", str(tmp_path / "a"))
     assert p.returncode == 2 and "policy" in p.stderr and len(p.stderr.strip().splitlines()) == 1
     p = _cli("run", "-n", "3", "--steps", "2", "--controller", "policy", "--set",
              f"policy={tmp_path}/missing.py:f", "--out", str(tmp_path / "b"))

@@ -184,12 +184,34 @@ def load_callable(spec: str, what: str = "policy") -> Callable[..., Any]:
     return fn
 
 
+DEFAULT_POLICY = "dwknn_mj.control.policy:toward_nearest"
+
+
+def toward_nearest(obs: np.ndarray) -> np.ndarray:
+    """A hand-written aggregation policy, the default of ``controller = "policy"``: turn
+    away on the spot from whatever the rays see; otherwise drive at 0.08 m/s, steering
+    towards the centroid of the K nearest robots heard (circling while none is). Needs
+    the default observation (proximity, rab with k = 3, wheel_speeds: 35 columns)."""
+    if obs.shape[1] != 35:
+        raise ValueError(f"toward_nearest needs the default observation (35 columns), got "
+                         f"{obs.shape[1]}")
+    prox, rng, bearing, mask = obs[:, :24], obs[:, 24:27], obs[:, 27:30], obs[:, 30:33]
+    cx = np.sum(mask * rng * np.cos(bearing), axis=1)
+    cy = np.sum(mask * rng * np.sin(bearing), axis=1)
+    heard = mask.sum(axis=1) > 0
+    blocked = prox.min(axis=1) < 0.1
+    turn = np.where(blocked, 1.0, np.where(heard, np.clip(np.arctan2(cy, cx), -1.0, 1.0), 0.3))
+    v = np.where(blocked, 0.0, 0.08)
+    return np.column_stack([v - 0.07 * turn, v + 0.07 * turn])
+
+
 @dataclass
 class PolicyParams:
     """Which policy, and the observation it is given.
 
     policy           ``path/to/file.py:name`` or ``package.module:name``: a callable
-                     (N, D) float32 -> (N, 2) wheel rim speeds, m/s
+                     (N, D) float32 -> (N, 2) wheel rim speeds, m/s (default: the
+                     hand-written :func:`toward_nearest`)
     args             if not empty, ``policy`` names a factory and ``policy(*args)`` is the
                      callable (e.g. a policy's own parameters, settable per sweep point)
     sensors          observation blocks, from proximity, rab, wheel_speeds, line_of_sight
@@ -197,7 +219,7 @@ class PolicyParams:
     max_wheel_speed  wheel commands are clipped to +- this, m/s
     """
 
-    policy: str = ""
+    policy: str = DEFAULT_POLICY
     args: list = field(default_factory=list)
     sensors: list = field(default_factory=lambda: list(DEFAULT_SENSORS))
     k: int = 3

@@ -130,7 +130,6 @@ class SwarmScene:
         self.cfg = cfg
         self.show_links = links
         self.show_rays = rays
-        self._density_colours = density_colours
         self.model = build_spec(cfg, np.zeros((cfg.n, 3))).compile()
         self.data = mujoco.MjData(self.model)
         m = self.model
@@ -144,6 +143,8 @@ class SwarmScene:
         h = getattr(cfg.controller.params, "h", 0.75)
         self.density_max = 6.0 * 10.0 / (7.0 * math.pi * h ** 2)  # as in videos
         self.default_rgba = m.geom_rgba[self.chassis].copy()
+        self.lut = density_colours(np.linspace(0, self.density_max, 256), self.density_max)
+        self._zero3, self._eye9 = np.zeros(3), np.eye(3).ravel()
         self.camera = m.camera("top").id
         self.angles = np.asarray(cfg.robot.prox_angles())
 
@@ -159,18 +160,24 @@ class SwarmScene:
         self.mj.mj_kinematics(self.model, self.data)
 
     def colour(self, density: np.ndarray | None) -> None:
-        self.model.geom_rgba[self.chassis] = (self.default_rgba if density is None else
-                                              self._density_colours(density, self.density_max))
-
-    def _capsule(self, scn, a, b, radius, rgba) -> None:
-        if scn.ngeom >= scn.maxgeom:
+        """Chassis colours from density (the videos' viridis scale), or the model's own."""
+        if density is None:
+            self.model.geom_rgba[self.chassis] = self.default_rgba
             return
-        g = scn.geoms[scn.ngeom]
+        idx = np.clip(np.asarray(density) / self.density_max * 255, 0, 255).astype(int)
+        self.model.geom_rgba[self.chassis] = self.lut[idx]
+
+    def _segments(self, scn, a: np.ndarray, b: np.ndarray, radius: float, rgba: np.ndarray
+                  ) -> None:
+        """Capsules from a[m] to b[m] (M, 3) into the user scene, as many as fit."""
         mj = self.mj
-        mj.mjv_initGeom(g, mj.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.eye(3).ravel(),
-                        rgba)
-        mj.mjv_connector(g, mj.mjtGeom.mjGEOM_CAPSULE, radius, a, b)
-        scn.ngeom += 1
+        capsule = mj.mjtGeom.mjGEOM_CAPSULE
+        rgba = np.broadcast_to(np.asarray(rgba, dtype=np.float32), (len(a), 4))
+        for m in range(min(len(a), scn.maxgeom - scn.ngeom)):
+            g = scn.geoms[scn.ngeom]
+            mj.mjv_initGeom(g, capsule, self._zero3, self._zero3, self._eye9, rgba[m])
+            mj.mjv_connector(g, capsule, radius, a[m], b[m])
+            scn.ngeom += 1
 
     def overlays(self, scn, pose: np.ndarray, links: np.ndarray | None,
                  proximity: np.ndarray | None, selected: int) -> None:
@@ -179,26 +186,28 @@ class SwarmScene:
         if links is not None and (self.show_links or selected >= 0):
             i, kk = np.nonzero(links >= 0)
             j = links[i, kk]
-            for a, b in zip(i.tolist(), j.tolist(), strict=True):
-                mine = selected in (a, b)
-                if not (self.show_links or mine):
-                    continue
-                pa = np.array([pose[a, 0], pose[a, 1], LINK_Z])
-                pb = np.array([pose[b, 0], pose[b, 1], LINK_Z + (0.002 if mine else 0.0)])
-                self._capsule(scn, pa, pb, LINK_RADIUS * (1.6 if a == selected else 1.0),
-                              SELECTED_RGBA if a == selected else LINK_RGBA)
+            if not self.show_links:
+                keep = (i == selected) | (j == selected)
+                i, j = i[keep], j[keep]
+            own = i == selected
+            a = np.column_stack([pose[i, 0], pose[i, 1], np.full(len(i), LINK_Z)])
+            b = np.column_stack([pose[j, 0], pose[j, 1], np.full(len(j), LINK_Z)])
+            self._segments(scn, a[~own], b[~own], LINK_RADIUS, LINK_RGBA)
+            self._segments(scn, a[own] + [0, 0, 0.002], b[own] + [0, 0, 0.002],
+                           1.6 * LINK_RADIUS, SELECTED_RGBA)
         if self.show_rays and proximity is not None:
             r, reach = self.cfg.robot.body_radius, self.cfg.robot.prox_range
-            z = self.cfg.robot.prox_elevation
-            ang = pose[:, 2:3] + self.angles[None, :]
+            ang = (pose[:, 2:3] + self.angles[None, :]).ravel()
             c, s = np.cos(ang), np.sin(ang)
-            hit = np.isfinite(proximity)
-            length = np.where(hit, proximity, reach)
-            for i in range(len(pose)):
-                for k in range(len(self.angles)):
-                    a = np.array([pose[i, 0] + r * c[i, k], pose[i, 1] + r * s[i, k], z])
-                    b = a + length[i, k] * np.array([c[i, k], s[i, k], 0.0])
-                    self._capsule(scn, a, b, 0.002, RAY_HIT_RGBA if hit[i, k] else RAY_FREE_RGBA)
+            hit = np.isfinite(proximity).ravel()
+            length = np.where(hit, proximity.ravel(), reach)
+            x0 = np.repeat(pose[:, 0], len(self.angles)) + r * c
+            y0 = np.repeat(pose[:, 1], len(self.angles)) + r * s
+            z = np.full(len(ang), self.cfg.robot.prox_elevation)
+            a = np.column_stack([x0, y0, z])
+            b = np.column_stack([x0 + length * c, y0 + length * s, z])
+            rgba = np.where(hit[:, None], RAY_HIT_RGBA, RAY_FREE_RGBA).astype(np.float32)
+            self._segments(scn, a, b, 0.002, rgba)
 
 
 def _texts(step: int, steps: int, dt: float, pacer: Pacer, selected: int,

@@ -74,7 +74,7 @@ def main() -> None:
     print(f"N = {args.n}, medians of {args.repeats} episodes (setup included); steps/s from "
           "wall time, overheads from wall and from CPU time")
     print(f"{'backend':<10}{'form':<12}{'steps':>6}{'wall s':>9}{'cpu s':>8}{'steps/s':>9}"
-          f"{'robot-steps/s':>15}{'over wall':>11}{'over cpu':>10}")
+          f"{'(cpu)':>7}{'robot-steps/s':>15}{'over wall':>11}{'over cpu':>10}")
     for backend in args.backends:
         steps = args.steps_kinematic if backend == "kinematic" else args.steps_dynamic
         warm = make_config(n=args.n, steps=20, seed=99, backend=backend)
@@ -93,9 +93,11 @@ def main() -> None:
             ow = "" if b is None else f"{100 * (wall[name] / wall[b] - 1):+.1f} %"
             oc = "" if b is None else f"{100 * (cpu[name] / cpu[b] - 1):+.1f} %"
             print(f"{backend:<10}{name:<12}{steps:>6}{wall[name]:>9.3f}{cpu[name]:>8.3f}"
-                  f"{steps / wall[name]:>9.0f}{args.n * steps / wall[name]:>15,.0f}{ow:>11}"
+                  f"{steps / wall[name]:>9.0f}{steps / cpu[name]:>7.0f}"
+                  f"{args.n * steps / wall[name]:>15,.0f}{ow:>11}"
                   f"{oc:>10}", flush=True)
-    print("overhead: batched vs simulate, pettingzoo vs batched")
+    print("steps/s: control steps per second of wall time, (cpu): of this process's CPU time; "
+          "overhead: batched vs simulate, pettingzoo vs batched")
 
 
 if __name__ == "__main__":

@@ -1,5 +1,4 @@
-"""The ``dwknn`` command: model | run | view | render | figure2 | sweep | plot | validate | compare
-| bench.
+"""The ``dwknn`` command: model | run | view | render | figure2 | sweep | plot | validate | compare | bench.
 
 Bad input (an unknown option, a parameter out of range, an output folder in the way)
 prints one message naming the problem and exits with code 2 before anything is written.

@@ -427,7 +427,12 @@ def view_replay(run_dir: str | Path, speed: float = 1.0, paused: bool = False,
     from .results import load_run
 
     run = load_run(run_dir)
-    cfg = RunConfig.from_dict(run["meta"]["config"])
+    saved = dict(run["meta"]["config"])
+    try:
+        cfg = RunConfig.from_dict(saved)
+    except ConfigError:  # e.g. a plug-in controller no longer importable: not needed to show
+        saved.pop("controller", None)
+        cfg = RunConfig.from_dict(saved)
     pose = run["pose"]
     names = [k for k in ("links", "density") if k in run]
     check_display()

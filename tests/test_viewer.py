@@ -181,3 +181,20 @@ def test_replay_refuses_run_options(tmp_path):
     assert main(["run", "-n", "4", "--steps", "2", "--out", str(out), "--quiet"]) == 0
     assert main(["view", str(out), "--backend", "dynamic"]) == 2
     assert main(["view", "--speed", "0", "--steps", "3"]) == 2
+
+
+def test_replay_needs_no_importable_controller(tmp_path):
+    """A run of a plug-in that is gone still replays: only the world is needed (checked up
+    to the display, which this test does not have)."""
+    import json
+
+    from dwknn_mj.cli import main
+
+    out = tmp_path / "run"
+    assert main(["run", "-n", "4", "--steps", "2", "--out", str(out), "--quiet"]) == 0
+    meta = json.loads((out / "config.json").read_text())
+    meta["config"]["controller"] = {"name": str(tmp_path / "gone.py") + ":Gone"}
+    (out / "config.json").write_text(json.dumps(meta))
+    p = _dwknn(["view", str(out)], None)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 2 and "no display" in err and "gone.py" not in err, err

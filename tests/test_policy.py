@@ -132,3 +132,5 @@ def test_line_of_sight_encoding_is_bounded():
     enc = ObservationEncoder(RobotParams(), ["line_of_sight"])
     obs = Observation(None, None, 0, 0.1, {"line_of_sight": np.array([0.0, 3.0, math.inf])})
     np.testing.assert_allclose(enc.encode(obs)[:, 0], [1.0, 0.25, 0.0])
+    obs = Observation(None, None, 0, 0.1, {"line_of_sight": np.array([True, False])})
+    np.testing.assert_array_equal(enc.encode(obs)[:, 0], [1.0, 0.0])

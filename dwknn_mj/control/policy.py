@@ -19,7 +19,8 @@ The observation row of one robot, in this order (only the sensors asked for):
                    message, 0 = an empty slot, whose range and bearing read 0)
 ``wheel_speeds``   2 columns: measured rim speeds [left, right], m/s, clipped to the limit
 ``line_of_sight``  1 column: 1 / (1 + d), d the distance (m) along the heading to the robot
-                   the ray meets first; 0 where it meets none (or a wall first)
+                   the ray meets first; 0 where it meets none (or a wall first); a sensor
+                   that reads only a bool gives 1 (seen) or 0
 
 Every value depends on the sensors alone (never on the arena or the run), so the same
 policy sees the same numbers in the environment and in a run.
@@ -116,8 +117,11 @@ class ObservationEncoder:
             elif s == "wheel_speeds":
                 parts.append(obs.sensors["wheel_speeds"])
             else:
-                los = np.asarray(obs.sensors["line_of_sight"], dtype=float).reshape(-1, 1)
-                parts.append(1.0 / (1.0 + np.maximum(los, 0.0)))  # inf -> 0
+                los = np.asarray(obs.sensors["line_of_sight"]).reshape(-1, 1)
+                if los.dtype == bool:  # a sensor that reads only seen / not seen
+                    parts.append(los.astype(float))
+                else:
+                    parts.append(1.0 / (1.0 + np.maximum(los.astype(float), 0.0)))  # inf -> 0
         out = np.concatenate(parts, axis=1).astype(np.float32)
         return np.clip(out, self.low, self.high, out=out)
 

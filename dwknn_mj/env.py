@@ -275,7 +275,7 @@ class SwarmVecEnv(VectorEnv):
             w, h = self.render_size
             self._renderer = SwarmRenderer(self.cfg, w, h, ["top"])
         step = min(self.sim.step_index, self.cfg.steps)
-        return self._renderer.frame(self.sim.state.pose, None, None, step)
+        return self._renderer.frame(self.sim.state.pose, step)
 
     def close(self, **kwargs: Any) -> None:
         if self.sim is not None:

@@ -122,8 +122,8 @@ class SwarmScene:
 
     def __init__(self, cfg: RunConfig, links: bool = True, rays: bool = False):
         import mujoco
+        from matplotlib import colormaps
 
-        from .render.scene import density_colours
         from .world import build_spec, robot_prefix, root_qpos_addresses
 
         self.mj = mujoco
@@ -140,10 +140,12 @@ class SwarmScene:
         self.robot_of_body = np.full(m.nbody, -1)
         for b in range(m.nbody):
             self.robot_of_body[b] = roots.get(int(m.body_rootid[b]), -1)
+        # Density colours: viridis over 0 .. 6 sigma (sigma = 10 / (7 pi h^2), the kernel at
+        # zero distance), fixed for the whole view so that colours keep their meaning.
         h = getattr(cfg.controller.params, "h", 0.75)
-        self.density_max = 6.0 * 10.0 / (7.0 * math.pi * h ** 2)  # as in videos
+        self.density_max = 6.0 * 10.0 / (7.0 * math.pi * h ** 2)
         self.default_rgba = m.geom_rgba[self.chassis].copy()
-        self.lut = density_colours(np.linspace(0, self.density_max, 256), self.density_max)
+        self.lut = colormaps["viridis"](np.linspace(0.0, 1.0, 256))
         self._zero3, self._eye9 = np.zeros(3), np.eye(3).ravel()
         self.camera = m.camera("top").id
         self.angles = np.asarray(cfg.robot.prox_angles())

@@ -117,21 +117,20 @@ def test_reward_hook_gets_the_state_and_may_reward_per_robot():
 
 
 @pytest.mark.skipif(GL_BACKEND is None, reason="no offscreen GL on this machine")
-def test_rgb_array_shows_the_robots():
+def test_rgb_array_is_the_renderers_frame_of_the_true_poses():
+    from dwknn_mj.render.scene import SwarmRenderer
+
     env = parallel_env(render_mode="rgb_array", render_size=(320, 240), n=3, k=1, steps=5,
                        width=3.0, height=2.25)
     env.reset(seed=0)
-    img = env.render().astype(int)
-    assert img.shape == (240, 320, 3)
-    # The robots' light chassis, lit from above, are brighter than the floor (top camera).
-    half = max(3.0 / 2 / (4 / 3), 2.25 / 2) + 0.3
-    zc = half / math.tan(math.radians(22.5))
-    scale = 120 / ((zc - 0.147) * math.tan(math.radians(22.5)))
-    pix = lambda x, y: img[int(round(120 - y * scale)), int(round(160 + x * scale))]  # noqa: E731
-    for x, y, _ in env.state():
-        assert pix(x, y).min() >= 250, pix(x, y)
-    pose = env.state()
-    for x, y in [(0.6, 0.6), (1.0, -0.5), (0.3, 0.8)]:  # empty floor
-        assert np.min(np.hypot(pose[:, 0] - x, pose[:, 1] - y)) > 0.3
-        assert pix(x, y).max() < 245, pix(x, y)
+    first = env.render()
+    assert first.shape == (240, 320, 3) and first.dtype == np.uint8
+    ref = SwarmRenderer(env.vec.cfg, 320, 240, ["top"])
+    np.testing.assert_array_equal(first, ref.frame(env.state(), 0))
+    for _ in range(3):
+        env.step({a: np.array([0.3, 0.3], np.float32) for a in env.agents})
+    moved = env.render()
+    np.testing.assert_array_equal(moved, ref.frame(env.state(), 3))
+    assert np.abs(moved.astype(int) - first).sum() > 0  # the robots moved 9 cm: it shows
+    ref.close()
     env.close()

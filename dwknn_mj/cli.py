@@ -1,4 +1,4 @@
-"""The ``dwknn`` command: model | run | render | figure2 | sweep | plot | validate | compare |
+"""The ``dwknn`` command: model | run | view | render | figure2 | sweep | plot | validate | compare |
 export | bench.
 
 Bad input (an unknown option, a parameter out of range, an output folder in the way)
@@ -137,6 +137,29 @@ def cmd_model(args: argparse.Namespace) -> int:
     return 0
 
 
+def _metric_rows(columns: dict[str, np.ndarray]) -> list[tuple[str, str, str, str]]:
+    """(name, start, end, mean over steps) per metrics column, as text: start is the first
+    step where the metric is defined (F_w and AMDE have none at step 0)."""
+    def fmt(x: float, integer: bool) -> str:
+        if not np.isfinite(x):
+            return "nan"
+        if integer:
+            return f"{int(x):d}"
+        return f"{x:.1f}" if abs(x) >= 1000 else f"{x:.3f}"
+
+    rows = []
+    for key, col in columns.items():
+        if key == "step":
+            continue
+        col = np.asarray(col)
+        integer = np.issubdtype(col.dtype, np.integer)
+        defined = col[np.isfinite(col)]
+        start = defined[0] if len(defined) else np.nan
+        mean = float(np.mean(defined)) if len(defined) else np.nan
+        rows.append((key, fmt(start, integer), fmt(col[-1], integer), fmt(mean, False)))
+    return rows
+
+
 def _summary(run, out: Path, wall: float) -> str:
     cfg = run.config
     m = run.metrics
@@ -149,17 +172,9 @@ def _summary(run, out: Path, wall: float) -> str:
         f"({cfg.n / (cfg.arena.width * cfg.arena.height):.2f} robots per m^2)",
         f"  wall time {wall:.1f} s, real-time factor {sim_time / max(wall, 1e-9):.1f}, "
         f"{cfg.n * cfg.steps / max(wall, 1e-9):,.0f} robot-steps/s",
-        "  metric                start       end",
+        f"  {'metric':<18} {'start':>9} {'end':>9} {'mean':>9}",
     ]
-    for key, col in m.items():
-        if key == "step":
-            continue
-        defined = np.nonzero(np.isfinite(col))[0]
-        start = col[defined[0]] if len(defined) else float("nan")
-        if np.issubdtype(col.dtype, np.integer):
-            lines.append(f"  {key:<18} {int(start):8d}  {int(col[-1]):8d}")
-        else:
-            lines.append(f"  {key:<18} {start:8.3f}  {col[-1]:8.3f}")
+    lines += [f"  {key:<18} {a:>9} {b:>9} {c:>9}" for key, a, b, c in _metric_rows(m)]
     if run.health.get("slip_samples"):
         lines.append(f"  dynamic: mean wheel slip {100 * run.health['slip_mean']:.2f} %, deepest "
                      f"body penetration {1000 * run.health['max_penetration']:.1f} mm, "
@@ -224,6 +239,7 @@ def _run(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
     from . import checkpoint as ckp
     from .backends import PhysicsError
     from .control import ControllerError
+    from .metrics import MetricError
     from .results import OutputError, check_output_dir, run_status, write_failure, write_run
 
     video = None
@@ -293,10 +309,11 @@ def _run(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
         stop.check()
         run = ckp.drive(sim, obs, ck, progress=tick, on_step=video.on_step if video else None)
         stop.check()
-    except (PhysicsError, ControllerError) as exc:
+    except (PhysicsError, ControllerError, MetricError) as exc:
         if video:
             video.abort()
-        what = "physics failure" if isinstance(exc, PhysicsError) else "controller failure"
+        what = ("physics failure" if isinstance(exc, PhysicsError) else "controller failure"
+                if isinstance(exc, ControllerError) else "metric failure")
         write_failure(cfg, out, "failed", f"{what}: {exc}")
         ckp.discard(out)  # the same state would fail the same way: nothing to resume
         print(f"dwknn run: {what}: {exc}; recorded in {out}/status.json", file=sys.stderr)
@@ -337,6 +354,56 @@ def _run(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
         if video:
             print(f"  video in {args.video}")
     return 0
+
+
+_RUN_OPTIONS = ("config", "n", "k", "steps", "seed", "backend", "controller", "out")
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    with _StopOnSigterm() as stop:
+        return _view(args, stop)
+
+
+def _view(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
+    from .backends import PhysicsError
+    from .control import ControllerError
+    from .viewer import ViewerUnavailable, view_live, view_replay
+
+    if not (args.speed > 0 and np.isfinite(args.speed)):
+        raise ConfigError(f"parameter 'speed' = {args.speed} is not allowed; allowed: a "
+                          "finite factor > 0 (1 = real time)")
+    if args.hold is not None and not args.hold >= 0:
+        raise ConfigError(f"parameter 'hold' = {args.hold} is not allowed; allowed: seconds "
+                          ">= 0, or inf")
+    # With --steps the viewer closes on its own at the end; otherwise it stays open.
+    hold = args.hold if args.hold is not None else (0.0 if args.steps is not None else np.inf)
+    try:
+        if args.run_dir:
+            given = [f"--{o}" for o in _RUN_OPTIONS if getattr(args, o, None) is not None]
+            given += ["--set"] if args.set else []
+            given += ["--rays"] if args.rays else []
+            if given:
+                raise ConfigError(f"{', '.join(given)}: a replay shows the saved run as it is; "
+                                  "run options apply to live runs only")
+            view_replay(args.run_dir, speed=args.speed, paused=args.paused,
+                        links=not args.no_links, hold=hold, stop=stop.check)
+            return 0
+        cfg = config_from_args(args)
+        out = Path(args.out) if args.out else None
+        view_live(cfg, speed=args.speed, paused=args.paused, links=not args.no_links,
+                  rays=args.rays, hold=hold, out=out, overwrite=args.overwrite, stop=stop.check)
+        return 0
+    except ViewerUnavailable as exc:
+        print(f"dwknn view: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except (PhysicsError, ControllerError) as exc:
+        what = "physics failure" if isinstance(exc, PhysicsError) else "controller failure"
+        where = f"; recorded in {args.out}/status.json" if args.out else ""
+        print(f"dwknn view: {what}: {exc}{where}", file=sys.stderr)
+        return EXIT_PHYSICS
+    except (KeyboardInterrupt, _Terminated):
+        print("\ndwknn view: interrupted; no results written", file=sys.stderr)
+        return 130
 
 
 def cmd_render(args: argparse.Namespace) -> int:
@@ -483,6 +550,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress, no summary line")
     _video_args(p)
     p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("view", help="watch a run live in MuJoCo's viewer, or replay a run folder")
+    p.add_argument("run_dir", nargs="?", metavar="RUN_DIR", help="replay this run folder")
+    _config_args(p)
+    p.add_argument("--speed", type=float, default=1.0, help="times real time (default 1)")
+    p.add_argument("--paused", action="store_true", help="start paused (Space runs)")
+    p.add_argument("--rays", action="store_true", help="draw the proximity rays (live only)")
+    p.add_argument("--no-links", action="store_true", help="hide the links (a picked robot's stay)")
+    p.add_argument("--hold", type=float, metavar="SECONDS",
+                   help="keep the window open this long after the last step (default: close "
+                        "at once when --steps is given, else stay until the window is closed)")
+    p.add_argument("--out", metavar="DIR", help="write the run folder on exit (live only)")
+    p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
+    p.set_defaults(func=cmd_view)
 
     p = sub.add_parser("figure2", help="the paper's Figure 2 snapshots from run folders")
     p.add_argument("run_dirs", nargs="+")

@@ -37,8 +37,9 @@ from .sensing.rab import RabEmulator, step_rng
 
 PLACEMENT_STREAM = 0x504C_4143  # "PLAC"
 CONTROLLER_STREAM = 0x4354_524C  # "CTRL"
-# Arrays the loop itself records; telemetry may not take these names.
-LOOP_ARRAYS = ("pose", "ground_speed")
+# Arrays the loop itself records; telemetry may not take these names. ``contacts`` (S+1,)
+# is the backend's per-step body contact count, where the backend reports one.
+LOOP_ARRAYS = ("pose", "ground_speed", "contacts")
 METRICS_BLOCK = 256  # full-rate steps kept in memory before their metrics are computed
 
 
@@ -95,7 +96,8 @@ class Run:
 
     pose       (R, N, 3) x, y, yaw sensed at each recorded step (R = S+1 unless thinned)
     telemetry  what the loop and the controller recorded, each (R, N, ...): the loop's
-               ``ground_speed`` (measured forward speed, m/s), and the controller's own
+               ``ground_speed`` (measured forward speed, m/s) and ``contacts`` (R,) (body
+               contacts the backend reported per step), and the controller's own
                (DW-KNN: ``links`` (S+1, N, K) neighbour ids, -1 where fewer than K;
                ``density`` (S+1, N); ``speed`` (S+1, N) commanded forward speed)
     metrics    columns of metrics.csv, each (S+1,)
@@ -185,6 +187,7 @@ class Simulation:
         self.cfg = cfg
         self.controller = controller
         self.name = getattr(controller, "name", "") or type(controller).__name__
+        metrics.check_controller_metrics(controller, self.name)
         try:
             self.requires = controller.requires()
         except Exception as exc:
@@ -236,6 +239,7 @@ class Simulation:
         self.metric_rows = RowStore(steps + 1)
         self._block: list[dict[str, np.ndarray]] = []
         self._block_start = 0
+        self._has_contacts = "contacts" in self.state.info
         self.last_wheels = np.zeros((n, 2))
         self.step_index = 0
         return self._observe(count_rays=False)
@@ -279,6 +283,8 @@ class Simulation:
             self.timing["rab"] += time.perf_counter() - t0
         own = self._record(action.telemetry, step)
         row = {"pose": self.state.pose, **own, "ground_speed": self.state.speed}
+        if self._has_contacts:
+            row["contacts"] = np.int64(self.state.info.get("contacts", 0))
         if step % cfg.record_every == 0 or step == cfg.steps:
             self.recorded.append(row)
         # Full-rate rows wait (copied: a controller may reuse its arrays) until a block's
@@ -370,7 +376,7 @@ class Simulation:
         t0 = time.perf_counter()
         block = {k: np.stack([row[k] for row in self._block]) for k in self._block[0]}
         pose = block.pop("pose")
-        series = metrics.timeseries(pose, block, self.cfg)
+        series = metrics.timeseries(pose, block, self.cfg, self.controller)
         series["step"] = np.arange(self._block_start, self._block_start + len(pose))
         self.metric_rows.extend(series)
         self._block_start += len(pose)
@@ -416,8 +422,18 @@ class Simulation:
         """Release the backend."""
         self.backend.close()
 
-    def result(self) -> Run:
-        """The :class:`Run`, with its metrics, once the run is done."""
+    def result(self, partial: bool = False) -> Run:
+        """The :class:`Run`, with its metrics, once the run is done; with ``partial``, the
+        steps done so far (a run stopped early, e.g. a viewer window closed), recorded as a
+        run of that many steps."""
+        if partial and not self.done and self.step_index > 0:
+            self._flush_metrics()
+            self.cfg = dataclasses.replace(self.cfg, steps=self.step_index - 1)
+            kept = len(recorded_steps(self.cfg.steps, self.cfg.record_every))
+            if kept != self.recorded.rows:  # the last step done was not a recorded one
+                self.cfg = dataclasses.replace(self.cfg, record_every=1)
+                raise RuntimeError("a thinned run can only be cut at a recorded step")
+            self.step_index = self.cfg.steps + 1
         if not self.done:
             raise RuntimeError("result() needs a finished run")
         t = dict(self.timing)

@@ -108,6 +108,7 @@ def run_one(run_dir: str, overrides: dict[str, Any],
     from . import checkpoint as ckp
     from .backends import PhysicsError
     from .control import ControllerError
+    from .metrics import MetricError
     from .results import write_failure, write_run
 
     cfg = validate(apply_overrides(RunConfig(), overrides))
@@ -125,7 +126,7 @@ def run_one(run_dir: str, overrides: dict[str, Any],
     sim, obs, ck = started
     try:
         run = ckp.drive(sim, obs, ck)
-    except (PhysicsError, ControllerError) as exc:
+    except (PhysicsError, ControllerError, MetricError) as exc:
         write_failure(cfg, run_dir, "failed", str(exc))
         ckp.discard(run_dir)
         return run_dir, "failed", time.perf_counter() - t0

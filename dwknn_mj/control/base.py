@@ -34,7 +34,9 @@ SENSORS: dict[str, str] = {
     "proximity": "the ring of proximity rays: (N, R) distance from the body surface, inf = no hit",
     "rab": "range-and-bearing messages: sender, range, bearing and payload bytes",
     "wheel_speeds": "(N, 2) wheel rim speeds [left, right] measured by the encoders, m/s",
-    "line_of_sight": "(N,) bool: the ray along the heading, from the body's edge, hits a robot",
+    "line_of_sight": "(N,) distance along the heading from the body's edge to the robot the ray "
+                     "meets first, inf where a wall comes first; a binary sensor of range R "
+                     "reads distance < R",
 }
 
 
@@ -102,8 +104,8 @@ class NoParams:
 
 
 class Controller:
-    """Base class of controllers; subclass it, set ``name`` and ``Params``, implement
-    ``requires``, ``reset`` and ``step``.
+    """Base class of controllers; subclass it, set ``name`` and ``Params`` (and
+    ``metrics``, if it has its own), implement ``requires``, ``reset`` and ``step``.
 
     ``params`` is an instance of ``Params`` (validated), ``robot`` the robot's constants,
     ``dt`` the control step in seconds.
@@ -111,6 +113,10 @@ class Controller:
 
     name: ClassVar[str] = ""
     Params: ClassVar[type] = NoParams
+    # The controller's own metrics.csv columns: functions (pose, telemetry, cfg) ->
+    # {column: (S+1,) array}, given the run's config with this controller's parameters
+    # (see dwknn_mj.metrics; DW-KNN's F_w and AMDE are in control/dwknn_metrics.py).
+    metrics: ClassVar[tuple] = ()
 
     def __init__(self, params: Any, robot: RobotParams, dt: float):
         self.params = params

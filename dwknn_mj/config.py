@@ -11,11 +11,18 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import json
 import math
+import os
+import stat
 import tomllib
+import types
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 
 class ConfigError(ValueError):
@@ -162,76 +169,237 @@ def flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def _coerce(name: str, current: Any, value: Any) -> Any:
-    """Convert ``value`` (str from --set, or TOML value) to the type of ``current``."""
-    try:
-        if isinstance(current, bool):
-            if isinstance(value, str):
-                low = value.strip().lower()
-                if low in ("1", "true", "yes", "on"):
-                    return True
-                if low in ("0", "false", "no", "off"):
-                    return False
-                raise ValueError(value)
-            return bool(value)
-        if isinstance(current, int):
-            if isinstance(value, float) and not value.is_integer():
-                raise ValueError(value)
-            return int(value) if not isinstance(value, str) else int(value.strip())
-        if isinstance(current, float):
-            return float(value)
-        if isinstance(current, list):
-            if isinstance(value, str):
-                import json
+_TEXT_TRUE = ("1", "true", "yes", "on")
+_TEXT_FALSE = ("0", "false", "no", "off")
 
-                value = json.loads(value)
-            if not isinstance(value, list):
-                raise ValueError(value)
+
+class _Unreadable(ValueError):
+    """``value`` does not fit the field's type. ``where`` is the index path of the bad
+    element inside nested lists, ``bad`` that element, ``why`` an optional reason."""
+
+    def __init__(self, why: str = "", where: tuple[int, ...] = (), bad: Any = None,
+                 expected: Any = None):
+        super().__init__(why)
+        self.why, self.where, self.bad, self.expected = why, where, bad, expected
+
+
+_PLURAL = {bool: "booleans", int: "integers", float: "finite numbers", str: "strings"}
+
+
+def _type_name(typ: Any, plural: bool = False) -> str:
+    origin = typing.get_origin(typ)
+    if origin is list:
+        (item,) = typing.get_args(typ) or (Any,)
+        return ("lists of " if plural else "a list of ") + _type_name(item, plural=True)
+    if origin is typing.Literal:
+        return " or ".join(repr(a) for a in typing.get_args(typ))
+    if plural:
+        return _PLURAL.get(typ, getattr(typ, "__name__", str(typ)) + " values")
+    return {bool: "a boolean (true or false)", int: "an integer", float: "a finite number",
+            str: "a string"}.get(typ, getattr(typ, "__name__", str(typ)))
+
+
+def _as_type(typ: Any, value: Any, parse_text: bool) -> Any:
+    """``value`` as an instance of the annotated ``typ``, or :class:`_Unreadable`.
+
+    Booleans are not numbers, numbers must be finite, lists are checked element by
+    element; ``parse_text`` lets a string (from ``--set``) be read as the type."""
+    origin = typing.get_origin(typ)
+    if origin is typing.Union or origin is types.UnionType:
+        for option in typing.get_args(typ):
+            try:
+                return _as_type(option, value, parse_text)
+            except _Unreadable:
+                continue
+        raise _Unreadable("")
+    if origin is typing.Literal:
+        if value in typing.get_args(typ):
             return value
-        return str(value)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(
-            f"parameter '{name}': cannot read {value!r} as {type(current).__name__}"
-        ) from exc
+        raise _Unreadable("")
+    if typ is type(None):
+        if value is None:
+            return None
+        raise _Unreadable("")
+    if origin is list:
+        (item,) = typing.get_args(typ) or (Any,)
+        if parse_text and isinstance(value, str):
+            try:
+                value = json.loads(value)
+            except ValueError as exc:
+                raise _Unreadable(f"not a JSON list: {exc.msg}") from None
+        if not isinstance(value, (list, tuple)):
+            raise _Unreadable("")
+        out = []
+        for i, v in enumerate(value):
+            try:
+                out.append(_as_type(item, v, False))
+            except _Unreadable as exc:
+                if exc.where or exc.bad is not None:
+                    raise _Unreadable(exc.why, (i, *exc.where), exc.bad, exc.expected) from None
+                raise _Unreadable(exc.why, (i,), v, item) from None
+        return out
+    if typ is bool:
+        if isinstance(value, (bool, np.bool_)):
+            return bool(value)
+        if parse_text and isinstance(value, str):
+            low = value.strip().lower()
+            if low in _TEXT_TRUE or low in _TEXT_FALSE:
+                return low in _TEXT_TRUE
+        raise _Unreadable("")
+    if typ is int:
+        if isinstance(value, (bool, np.bool_)):
+            raise _Unreadable("a boolean is not a number")
+        if isinstance(value, (int, np.integer)):
+            return int(value)
+        if isinstance(value, (float, np.floating)):
+            if math.isfinite(value) and float(value).is_integer():
+                return int(value)
+            raise _Unreadable("")
+        if parse_text and isinstance(value, str):
+            try:
+                return int(value.strip())
+            except ValueError:
+                raise _Unreadable("") from None
+        raise _Unreadable("")
+    if typ is float:
+        if isinstance(value, (bool, np.bool_)):
+            raise _Unreadable("a boolean is not a number")
+        if isinstance(value, (int, float, np.integer, np.floating)):
+            out = float(value)
+        elif parse_text and isinstance(value, str):
+            try:
+                out = float(value.strip())
+            except ValueError:
+                raise _Unreadable("") from None
+        else:
+            raise _Unreadable("")
+        if not math.isfinite(out):
+            raise _Unreadable("")
+        return out
+    if typ is str:
+        if isinstance(value, str):
+            return value
+        raise _Unreadable("")
+    if dataclasses.is_dataclass(typ):
+        raise _Unreadable("this is a section, not a parameter")
+    return value
+
+
+_HINTS: dict[type, dict[str, Any]] = {}
+
+
+def field_type(owner: object, attr: str) -> Any:
+    """The annotated type of ``owner.attr`` (any params dataclass, resolved once)."""
+    cls = type(owner)
+    if cls not in _HINTS:
+        _HINTS[cls] = typing.get_type_hints(cls)
+    return _HINTS[cls].get(attr, type(getattr(owner, attr)))
+
+
+def _coerce(name: str, owner: object, attr: str, value: Any, parse_text: bool = True) -> Any:
+    """``value`` (a string from --set, a TOML or JSON value) as ``owner.attr``'s type."""
+    typ = field_type(owner, attr)
+    try:
+        return _as_type(typ, value, parse_text)
+    except _Unreadable as exc:
+        why = f" ({exc.why})" if exc.why else ""
+        if exc.where:
+            at = "".join(f"[{i}]" for i in exc.where)
+            raise ConfigError(f"parameter '{name}' must be {_type_name(typ)}: element {at} = "
+                              f"{exc.bad!r} is not {_type_name(exc.expected)}{why}") from None
+        raise ConfigError(f"parameter '{name}': cannot read {value!r} as {_type_name(typ)}{why}"
+                          ) from None
 
 
 def apply_overrides(cfg: RunConfig, overrides: dict[str, Any]) -> RunConfig:
-    """Set ``name -> value`` pairs on ``cfg`` in place; unknown names suggest the closest."""
+    """Set ``name -> value`` pairs on ``cfg`` in place; unknown names suggest the closest,
+    and two names for one parameter (``k`` and ``K``) in one set of overrides are refused."""
     index = _field_index(cfg)
+    seen: dict[tuple[int, str], str] = {}
     for name, value in overrides.items():
         if name not in index:
             if name.startswith("robot.") or name in {f.name for f in dataclasses.fields(RobotParams)}:
                 raise ConfigError(
                     f"parameter '{name}' is a foot-bot constant (SPEC section 1) and cannot be set"
                 )
+            if name in _SECTIONS or name in ("run", "robot"):
+                raise ConfigError(f"'{name}' is a section, not a parameter; write [{name}] and "
+                                  "name = value lines under it")
             close = difflib.get_close_matches(name, list(index), n=1, cutoff=0.5)
             hint = f"; did you mean '{close[0]}'?" if close else ""
             raise ConfigError(f"unknown parameter '{name}'{hint}")
         owner, attr = index[name]
-        setattr(owner, attr, _coerce(name, getattr(owner, attr), value))
+        key = (id(owner), attr)
+        if key in seen:
+            raise ConfigError(f"parameters '{seen[key]}' and '{name}' set the same parameter; "
+                              "give only one")
+        seen[key] = name
+        setattr(owner, attr, _coerce(name, owner, attr, value))
+    return cfg
+
+
+def check_types(cfg: RunConfig) -> RunConfig:
+    """Every settable field holds a value of its annotated type (booleans are not numbers,
+    numbers are finite, lists hold what they should); normalises 3.0 to 3 for integers."""
+    for name, (owner, attr) in _field_index(cfg).items():
+        if "." not in name:  # bare names and aliases repeat the dotted ones
+            continue
+        setattr(owner, attr, _coerce(name, owner, attr, getattr(owner, attr), parse_text=False))
     return cfg
 
 
 def parse_set(items: list[str]) -> dict[str, str]:
-    """Parse ``--set name=value`` strings."""
+    """Parse ``--set name=value`` strings (a repeated name: the last one counts)."""
     out: dict[str, str] = {}
     for item in items:
         if "=" not in item:
             raise ConfigError(f"--set expects name=value, got {item!r}")
         name, value = item.split("=", 1)
+        if not name.strip():
+            raise ConfigError(f"--set expects name=value, got {item!r} (no name)")
         out[name.strip()] = value.strip()
     return out
 
 
+MAX_CONFIG_BYTES = 1_000_000
+
+
 def load_toml(path: str | Path) -> dict[str, Any]:
-    """Read a TOML file into flat dotted overrides (sections [run], [controller], ...)."""
+    """Read a TOML file into flat dotted overrides (sections [run], [controller], ...).
+
+    Anything that is not a readable UTF-8 TOML text file (a folder, a device, a binary
+    file, an unreadable one) is refused with one line saying what is wrong with it."""
     p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"config file '{p}' does not exist")
+    if not os.fspath(path).strip():
+        raise ConfigError("config file name is empty")
     try:
-        data = tomllib.loads(p.read_text())
+        st = p.stat()
+    except FileNotFoundError:
+        raise ConfigError(f"config file '{p}' does not exist") from None
+    except OSError as exc:
+        raise ConfigError(f"config file '{p}' cannot be read: {exc.strerror}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise ConfigError(f"config file '{p}' is a folder, not a file")
+    if not stat.S_ISREG(st.st_mode):
+        raise ConfigError(f"config file '{p}' is not a regular file (a device, pipe or socket)")
+    if st.st_size > MAX_CONFIG_BYTES:
+        raise ConfigError(f"config file '{p}' is {st.st_size} bytes; a config is at most "
+                          f"{MAX_CONFIG_BYTES} bytes of TOML text")
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"config file '{p}' cannot be read: {exc.strerror}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"config file '{p}' is not UTF-8 text (byte {exc.start} is "
+                          f"0x{raw[exc.start]:02x}); is it a TOML file?") from None
+    if "\0" in text:
+        raise ConfigError(f"config file '{p}' holds NUL bytes; is it a TOML file?")
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"config file '{p}' is not valid TOML: {exc}") from exc
+        raise ConfigError(f"config file '{p}' is not valid TOML: {' '.join(str(exc).split())}") from None
     return flatten(data)
 
 
@@ -250,8 +418,27 @@ def _finite_nonneg(name: str, value: float) -> None:
            "a finite number >= 0")
 
 
+def _check_geometry(a: ArenaParams) -> None:
+    """Placement region and obstacles: the right shapes, inside the arena."""
+    hw, hh = a.width / 2, a.height / 2
+    _check(len(a.region) in (0, 4), "region", a.region, "[] or [xmin, xmax, ymin, ymax]")
+    if a.region:
+        x0, x1, y0, y1 = a.region
+        _check(-hw <= x0 < x1 <= hw and -hh <= y0 < y1 <= hh, "region", a.region,
+               f"xmin < xmax within +-{hw}, ymin < ymax within +-{hh}")
+    for i, ob in enumerate(a.obstacles):
+        name = f"obstacles[{i}]"
+        _check(len(ob) == 4, name, ob, "a box [cx, cy, half_x, half_y] of four numbers")
+        cx, cy, bx, by = ob
+        _check(bx > 0 and by > 0, name, ob, "a box [cx, cy, half_x, half_y] with half sizes > 0")
+        _check(abs(cx) + bx <= hw + 1e-12 and abs(cy) + by <= hh + 1e-12, name, ob,
+               f"a box inside the {a.width} x {a.height} m arena (|cx| + half_x <= {hw}, "
+               f"|cy| + half_y <= {hh})")
+
+
 def validate(cfg: RunConfig) -> RunConfig:
     """Check every parameter; raise :class:`ConfigError` naming the first bad one."""
+    check_types(cfg)
     _check(isinstance(cfg.n, int) and cfg.n >= 1, "n", cfg.n, "an integer >= 1")
     _check(isinstance(cfg.steps, int) and cfg.steps >= 0, "steps", cfg.steps, "an integer >= 0")
     _check(isinstance(cfg.seed, int) and 0 <= cfg.seed < 2**63, "seed", cfg.seed,
@@ -288,15 +475,7 @@ def validate(cfg: RunConfig) -> RunConfig:
     _finite_pos("height", a.height)
     _finite_nonneg("wall_clearance", a.wall_clearance)
     _finite_nonneg("body_clearance", a.body_clearance)
-    _check(len(a.region) in (0, 4), "region", a.region, "[] or [xmin, xmax, ymin, ymax]")
-    if a.region:
-        x0, x1, y0, y1 = a.region
-        _check(-a.width / 2 <= x0 < x1 <= a.width / 2 and -a.height / 2 <= y0 < y1 <= a.height / 2,
-               "region", a.region, f"xmin < xmax within +-{a.width / 2}, ymin < ymax within "
-               f"+-{a.height / 2}")
-    for ob in a.obstacles:
-        _check(len(ob) == 4 and ob[2] > 0 and ob[3] > 0, "obstacles", ob,
-               "boxes [cx, cy, half_x, half_y] with positive half sizes")
+    _check_geometry(a)
 
     d = cfg.dynamic
     _finite_pos("timestep", d.timestep)

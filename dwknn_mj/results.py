@@ -1,35 +1,62 @@
-"""Run folders on disk, written atomically.
+"""Run folders on disk: checked before a run starts, written atomically, read back with checks.
 
-A run folder holds ``config.json`` (every resolved parameter, seed, backend, versions),
-``metrics.csv`` (``step,fw,fag,amde,clusters,largest_cluster``), ``trajectory.npz``
-(``pose``, ``links``, ``density``, ``speed``) and ``status.json``. Everything is first
-written into a hidden sibling folder and then renamed into place, so a folder under the
-final name is always whole; an interrupted or failed run leaves at most a folder whose
-``status.json`` says ``incomplete`` or ``failed`` and holds no metrics.
+A run folder holds what the seed decides and, apart, what the machine decides:
+
+* ``config.json``: the resolved configuration (seed and backend included);
+* ``metrics.csv`` (``step`` first, then one column per metric) and ``trajectory.npz``
+  (``pose`` (S+1, N, 3) and the controller's telemetry, each (S+1, N, ...));
+* ``status.json``: ``complete`` with the physics health counters, or ``failed`` with the
+  reason;
+* ``run_info.json``: versions, host, command, start time, wall and per-stage times.
+
+Two runs of one seed give byte-identical files for all but ``run_info.json``. Every
+JSON file is standard JSON (``allow_nan=False``; an undefined number is ``null``).
+
+Everything is first written into a hidden sibling folder and then renamed into place, so
+a folder under its final name is always whole. Output paths are checked before any work
+(:func:`check_output_dir`, :func:`check_output_file`), a folder being written is held by
+an :class:`OutputLock`, and :func:`load_run` refuses a damaged folder with one line
+naming the file and what is wrong with it.
 """
 
 from __future__ import annotations
 
 import csv
+import errno
+import hashlib
 import io
 import json
+import math
 import os
 import platform
 import shutil
+import socket
+import sys
 import tempfile
+import time
 import zipfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from . import interrupts
 from .metrics import COLUMNS
 
+CONFIG_FILE = "config.json"
 STATUS_FILE = "status.json"
+INFO_FILE = "run_info.json"
+METRICS_FILE = "metrics.csv"
+TRAJECTORY_FILE = "trajectory.npz"
+NAME_MAX = 255  # bytes in one path component on Linux, macOS and Windows file systems
 
 
 class OutputError(RuntimeError):
-    """The output folder cannot be used as asked."""
+    """An output path cannot be used as asked, or an input folder cannot be read."""
+
+
+class DamagedFile(OutputError):
+    """A file of a run or sweep folder is missing, truncated or not what it should be."""
 
 
 def versions() -> dict[str, str]:
@@ -43,14 +70,334 @@ def versions() -> dict[str, str]:
             "scipy": scipy.__version__, "python": platform.python_version()}
 
 
-def check_output_dir(path: str | Path, overwrite: bool) -> Path:
-    """Refuse a non-empty folder unless ``overwrite``; nothing is touched here."""
-    p = Path(path)
-    if p.exists() and not p.is_dir():
-        raise OutputError(f"--out '{p}' exists and is not a folder")
-    if p.is_dir() and any(p.iterdir()) and not overwrite:
-        raise OutputError(f"--out '{p}' is not empty; pass --overwrite to replace it")
+# -- JSON ------------------------------------------------------------------------------------
+def _json_safe(obj: Any) -> Any:
+    """Plain JSON types; non-finite floats become None (an explicit 'undefined')."""
+    if isinstance(obj, dict):
+        return {str(k): _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.ndarray):
+        return _json_safe(obj.tolist())
+    return obj
+
+
+def json_bytes(obj: Any) -> bytes:
+    """Standard JSON (never NaN or Infinity), keys sorted, so equal content is equal bytes."""
+    return (json.dumps(_json_safe(obj), indent=2, sort_keys=True, allow_nan=False) + "\n").encode()
+
+
+def read_json(path: Path, what: str = "") -> Any:
+    """Parse a JSON file or raise :class:`DamagedFile` naming it and what is wrong."""
+    label = f"{what} '{path}'" if what else f"'{path}'"
+    try:
+        text = path.read_bytes()
+    except FileNotFoundError:
+        raise DamagedFile(f"{label} is missing") from None
+    except IsADirectoryError:
+        raise DamagedFile(f"{label} is a folder, not a file") from None
+    except OSError as exc:
+        raise DamagedFile(f"{label} cannot be read: {exc.strerror}") from None
+    try:
+        return json.loads(text.decode("utf-8"), parse_constant=_refuse_constant)
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise DamagedFile(f"{label} is not valid JSON: {_one_line(exc)}") from None
+
+
+def _refuse_constant(name: str) -> Any:
+    raise ValueError(f"non-standard constant {name}")
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+# -- output paths, checked before the work starts --------------------------------------------
+def _short_name(name: str, limit: int = 100) -> str:
+    """``name`` cut to ``limit`` bytes (plus a hash when cut) for hidden helper names, so
+    they stay within NAME_MAX whatever the final name's length."""
+    raw = name.encode()
+    if len(raw) <= limit:
+        return name
+    digest = hashlib.sha1(raw).hexdigest()[:10]
+    return raw[:limit].decode(errors="ignore") + "-" + digest
+
+
+def _nearest_existing(p: Path) -> Path:
+    q = p
+    while not os.path.lexists(q):
+        if q.parent == q:
+            break
+        q = q.parent
+    return q
+
+
+def _check_path(path: str | Path, what: str) -> Path:
+    """Checks shared by folders and files: a usable name under a folder we can write in.
+
+    Returns the path to write to (a symbolic link to an existing target is followed)."""
+    text = os.fspath(path)
+    if not text.strip():
+        raise OutputError(f"{what} is empty; give a path")
+    if "\0" in text:
+        raise OutputError(f"{what} {text!r} contains a NUL byte")
+    p = Path(text)
+    if p.name in ("", ".", ".."):
+        raise OutputError(f"{what} '{p}' names no file or folder of its own; give a new name")
+    for part in p.parts:
+        if len(part.encode(errors="surrogateescape")) > NAME_MAX:
+            raise OutputError(f"{what} '{p}': the name '{part[:24]}...' is "
+                              f"{len(part.encode(errors='surrogateescape'))} bytes long; "
+                              f"at most {NAME_MAX} allowed")
+    if p.is_symlink():
+        if not p.exists():
+            raise OutputError(f"{what} '{p}' is a symbolic link to '{os.readlink(p)}', which does "
+                              "not exist")
+        p = Path(os.path.realpath(p))
+    absolute = Path(os.path.abspath(p))
+    anchor = _nearest_existing(absolute.parent)
+    if not anchor.is_dir():
+        raise OutputError(f"{what} '{p}': '{anchor}' is a file, not a folder")
+    try:  # the one reliable test of writability (permissions, read-only mounts, /sys, ACLs)
+        fd, probe = tempfile.mkstemp(prefix=".dwknn-probe-", dir=anchor)
+    except OSError as exc:
+        raise OutputError(f"{what} '{p}': cannot create files in '{anchor}' "
+                          f"({exc.strerror or exc})") from None
+    os.close(fd)
+    os.unlink(probe)
     return p
+
+
+def check_output_dir(path: str | Path, overwrite: bool, what: str = "--out",
+                     must_be_empty: bool = True) -> Path:
+    """Refuse a folder that cannot be written, or a non-empty one unless ``overwrite``;
+    nothing is left behind here. Returns the folder to write."""
+    p = _check_path(path, what)
+    if p.exists() and not p.is_dir():
+        raise OutputError(f"{what} '{p}' exists and is not a folder")
+    if must_be_empty and p.is_dir() and not overwrite:
+        try:
+            nonempty = any(p.iterdir())
+        except OSError as exc:
+            raise OutputError(f"{what} '{p}' cannot be listed: {exc.strerror}") from None
+        if nonempty:
+            raise OutputError(f"{what} '{p}' is not empty; pass --overwrite to replace it")
+    return p
+
+
+def check_output_file(path: str | Path, overwrite: bool, what: str = "--out",
+                      suffixes: tuple[str, ...] = ()) -> Path:
+    """Refuse a file path that cannot be written, names a folder, has the wrong suffix, or
+    exists (unless ``overwrite``). Returns the path to write."""
+    p = _check_path(path, what)
+    if suffixes and p.suffix.lower() not in suffixes:
+        raise OutputError(f"{what} '{p}': the name must end in {' or '.join(suffixes)}")
+    if p.is_dir():
+        raise OutputError(f"{what} '{p}' is a folder; give a file name")
+    if os.path.lexists(p) and not overwrite:
+        raise OutputError(f"{what} '{p}' exists; pass --overwrite to replace it")
+    return p
+
+
+def write_file_atomic(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to a hidden sibling, then rename it onto ``path``."""
+    final = Path(path)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{_short_name(final.name)}.partial-", dir=final.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, final)
+    except BaseException as exc:
+        Path(tmp).unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            raise OutputError(f"cannot write '{final}': {exc.strerror or exc}") from None
+        raise
+    return final
+
+
+# -- locks -----------------------------------------------------------------------------------
+class OutputLock:
+    """Hold ``target`` (a run or sweep folder) for one writer at a time.
+
+    The lock is a hidden file beside the target (the target itself is replaced by a
+    rename) holding an ``fcntl.flock`` and naming its holder: pid, host, command, start
+    time. The kernel drops a flock when its process dies however it dies, so a lock file
+    left by a killed process is free and is taken over (with a note naming the dead
+    holder). Missing parent folders are created here and removed again on release if
+    nothing was put in them.
+    """
+
+    def __init__(self, target: str | Path, what: str = "--out"):
+        self.target = Path(os.path.abspath(target))
+        self.what = what
+        self.path = self.target.parent / f".{_short_name(self.target.name)}.lock"
+        self._fd: int | None = None
+        self._made: list[Path] = []
+        self.note: str | None = None
+
+    def __enter__(self) -> OutputLock:
+        self.acquire()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+    def _make_parents(self) -> None:
+        missing = []
+        q = self.target.parent
+        while not q.exists():
+            missing.append(q)
+            q = q.parent
+        for d in reversed(missing):
+            d.mkdir()
+            self._made.append(d)
+
+    def acquire(self) -> None:
+        """Take the lock or raise :class:`OutputError` naming the process holding it."""
+        import fcntl
+
+        with interrupts.deferred():
+            self._make_parents()
+            for _ in range(20):
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except OSError as exc:
+                    holder = os.read(fd, 4096).decode(errors="replace")
+                    os.close(fd)
+                    if exc.errno not in (errno.EAGAIN, errno.EACCES):
+                        raise
+                    self._cleanup_parents()
+                    raise OutputError(f"{self.what} '{self.target}' is being written by "
+                                      f"{_describe(holder)}; wait for it to finish or use "
+                                      "another folder") from None
+                # The file may have been unlinked by its previous holder after we opened it.
+                try:
+                    same = os.fstat(fd).st_ino == os.stat(self.path).st_ino
+                except FileNotFoundError:
+                    same = False
+                if not same:
+                    os.close(fd)
+                    continue
+                previous = os.read(fd, 4096).decode(errors="replace").strip()
+                if previous:
+                    self.note = (f"note: took over the lock on '{self.target}' left by "
+                                 f"{_describe(previous)}, which is no longer running")
+                os.ftruncate(fd, 0)
+                os.lseek(fd, 0, os.SEEK_SET)
+                os.write(fd, json.dumps(holder_info()).encode())
+                self._fd = fd
+                break
+            else:  # pragma: no cover - twenty lost races in a row
+                raise OutputError(f"{self.what} '{self.target}': could not take its lock file")
+        if self.note:
+            print(f"dwknn: {self.note}", file=sys.stderr)
+
+    def release(self) -> None:
+        """Remove the lock file and any parent folder made for it that stayed empty."""
+        if self._fd is not None:
+            with interrupts.deferred():
+                try:
+                    os.unlink(self.path)
+                except FileNotFoundError:
+                    pass
+                os.close(self._fd)
+                self._fd = None
+        self._cleanup_parents()
+
+    def _cleanup_parents(self) -> None:
+        for d in reversed(self._made):
+            try:
+                d.rmdir()
+            except OSError:
+                break
+        self._made = []
+
+
+def holder_info() -> dict[str, Any]:
+    """Who holds a lock: pid, host, command line, start time (UTC)."""
+    return {"pid": os.getpid(), "host": socket.gethostname(),
+            "command": " ".join(["dwknn", *sys.argv[1:]]) if sys.argv else "python",
+            "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+
+
+def _describe(holder_text: str) -> str:
+    try:
+        h = json.loads(holder_text)
+        return (f"pid {h['pid']} on {h['host']} ('{h['command']}', since {h['started']})")
+    except (ValueError, KeyError, TypeError):
+        return "another process"
+
+
+# -- memory ----------------------------------------------------------------------------------
+def recorded_bytes_per_robot_step(cfg) -> int:
+    """Bytes a run records per robot per step: pose (3 float64), ground-truth speed, and
+    DW-KNN's telemetry (links K int32, density and speed float64)."""
+    return 3 * 8 + 8 + 4 * cfg.controller.k + 2 * 8
+
+
+def available_memory() -> int | None:
+    """Bytes this process can still take: MemAvailable, capped by a cgroup limit."""
+    avail = None
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    avail = int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    if avail is None:
+        try:
+            avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (ValueError, OSError, AttributeError):
+            return None
+    try:
+        limit = Path("/sys/fs/cgroup/memory.max").read_text().strip()
+        used = int(Path("/sys/fs/cgroup/memory.current").read_text())
+        if limit != "max":
+            avail = min(avail, int(limit) - used)
+    except (OSError, ValueError):
+        pass
+    return avail
+
+
+def _size(b: float) -> str:
+    for unit in ("B", "kB", "MB", "GB", "TB", "PB"):
+        if b < 1000 or unit == "PB":
+            return f"{b:.1f} {unit}" if unit != "B" else f"{int(b)} B"
+        b /= 1000
+    return f"{b:.1f} PB"
+
+
+BASE_BYTES = 300_000_000  # interpreter, numba, MuJoCo model: peak of a tiny run, rounded up
+
+
+def check_memory(cfg, copies: int = 1) -> int:
+    """Refuse a run (or ``copies`` concurrent runs) whose recorded arrays will not fit.
+
+    The arrays are held twice at the end (in memory and in the compressed file being
+    built). Returns the estimate in bytes."""
+    per_run = 2 * (cfg.steps + 1) * cfg.n * recorded_bytes_per_robot_step(cfg) + BASE_BYTES
+    need = copies * per_run
+    avail = available_memory()
+    if avail is not None and need > 0.9 * avail:
+        per_step = 2 * cfg.n * recorded_bytes_per_robot_step(cfg)
+        fit = max(int((0.9 * avail / copies - BASE_BYTES) // per_step) - 1, 0)
+        who = f"{copies} concurrent runs" if copies > 1 else "the run"
+        raise OutputError(
+            f"--steps {cfg.steps} with N = {cfg.n}: {who} would need about {_size(need)} of memory "
+            f"for the recorded arrays, and {_size(avail)} is available; use --steps {fit} or "
+            "fewer (or fewer robots" + (", or fewer --workers)" if copies > 1 else ")"))
+    return need
 
 
 def metrics_csv(series: dict[str, np.ndarray]) -> str:
@@ -85,57 +432,78 @@ def _write_bytes(folder: Path, name: str, data: bytes) -> None:
 
 
 def commit_folder(tmp: Path, final: Path) -> None:
-    """Move a fully written ``tmp`` folder to ``final``, replacing what was there."""
-    final.parent.mkdir(parents=True, exist_ok=True)
-    old = None
-    if final.exists():
-        old = final.with_name(f".{final.name}.old-{os.getpid()}")
-        os.replace(final, old)
-    os.replace(tmp, final)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+    """Move a fully written ``tmp`` folder to ``final``, replacing what was there.
+
+    The swap is shielded from Ctrl-C and SIGTERM, so an interrupt can never leave the old
+    folder moved aside and the new one not yet in place."""
+    with interrupts.deferred():
+        final.parent.mkdir(parents=True, exist_ok=True)
+        old = None
+        if final.exists():
+            old = final.with_name(f".{_short_name(final.name)}.old-{os.getpid()}")
+            os.replace(final, old)
+        os.replace(tmp, final)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
 
 
 def staging_dir(final: Path) -> Path:
     """A hidden folder beside ``final`` on the same file system (for atomic rename)."""
     final.parent.mkdir(parents=True, exist_ok=True)
-    return Path(tempfile.mkdtemp(prefix=f".{final.name}.partial-", dir=final.parent))
+    return Path(tempfile.mkdtemp(prefix=f".{_short_name(final.name)}.partial-", dir=final.parent))
+
+
+def _write_folder(final: Path, files: dict[str, bytes]) -> Path:
+    """Write ``files`` into a staging folder and rename it to ``final``; an error or an
+    interrupt removes the staging folder and leaves whatever was at ``final`` as it was."""
+    tmp = None
+    try:
+        tmp = staging_dir(final)
+        for name, data in files.items():
+            interrupts.check()
+            _write_bytes(tmp, name, data)
+        interrupts.check()
+        commit_folder(tmp, final)
+    except BaseException as exc:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(exc, OSError):  # never name the hidden staging folder
+            raise OutputError(f"cannot write run folder '{final}': {exc.strerror or exc}") from None
+        raise
+    return final
+
+
+def run_info(run=None, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """What the machine decides: versions, host, command, start time, timings."""
+    info = {"versions": versions(), "host": socket.gethostname(), "platform": platform.platform(),
+            "command": " ".join(["dwknn", *sys.argv[1:]]),
+            "written": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    if run is not None:
+        info["timing_s"] = run.timing
+    info.update(extra or {})
+    return info
 
 
 def write_run(run, out: str | Path, extra: dict[str, Any] | None = None) -> Path:
-    """Write a :class:`~dwknn_mj.simulation.Run` into ``out`` atomically."""
-    final = Path(out)
-    tmp = staging_dir(final)
-    try:
-        cfg = run.config.to_dict()
-        meta = {"config": cfg, "versions": versions(), "timing_s": run.timing,
-                "health": run.health, **(extra or {})}
-        _write_bytes(tmp, "config.json", json.dumps(meta, indent=2, sort_keys=True).encode())
-        _write_bytes(tmp, "metrics.csv", metrics_csv(run.metrics).encode())
-        _write_bytes(tmp, "trajectory.npz", npz_bytes(pose=run.pose, links=run.links,
-                                                      density=run.density, speed=run.speed))
-        _write_bytes(tmp, STATUS_FILE, json.dumps({"status": "complete"}).encode())
-        commit_folder(tmp, final)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return final
+    """Write a :class:`~dwknn_mj.simulation.Run` into ``out`` atomically. ``extra`` (wall
+    time and the like) goes to ``run_info.json`` with the other machine facts."""
+    files = {
+        CONFIG_FILE: json_bytes({"config": run.config.to_dict()}),
+        METRICS_FILE: metrics_csv(run.metrics).encode(),
+        TRAJECTORY_FILE: npz_bytes(pose=run.pose, links=run.links, density=run.density,
+                                   speed=run.speed),
+        STATUS_FILE: json_bytes({"status": "complete", "health": run.health}),
+        INFO_FILE: json_bytes(run_info(run, extra)),
+    }
+    return _write_folder(Path(out), files)
 
 
 def write_failure(cfg, out: str | Path, status: str, message: str) -> Path:
     """Record a run that did not finish: config and the reason, no metrics."""
-    final = Path(out)
-    tmp = staging_dir(final)
-    try:
-        meta = {"config": cfg.to_dict(), "versions": versions()}
-        _write_bytes(tmp, "config.json", json.dumps(meta, indent=2, sort_keys=True).encode())
-        _write_bytes(tmp, STATUS_FILE,
-                     json.dumps({"status": status, "error": message}, indent=2).encode())
-        commit_folder(tmp, final)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return final
+    files = {CONFIG_FILE: json_bytes({"config": cfg.to_dict()}),
+             STATUS_FILE: json_bytes({"status": status, "error": message}),
+             INFO_FILE: json_bytes(run_info())}
+    return _write_folder(Path(out), files)
 
 
 def run_status(path: str | Path) -> str:
@@ -145,20 +513,107 @@ def run_status(path: str | Path) -> str:
         return "missing"
     try:
         return str(json.loads(p.read_text()).get("status", "incomplete"))
-    except (OSError, ValueError):
+    except (OSError, ValueError, AttributeError):
         return "incomplete"
 
 
-def load_run(path: str | Path) -> dict[str, Any]:
-    """Read a complete run folder: config, metrics columns and trajectory arrays."""
+# -- reading run folders back, with checks ---------------------------------------------------
+def read_metrics(path: Path, rows_expected: int | None = None) -> dict[str, np.ndarray]:
+    """The columns of a metrics.csv (``step`` first, any number of numeric columns after)."""
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            rows = list(csv.reader(f))
+    except FileNotFoundError:
+        raise DamagedFile(f"'{path}' is missing") from None
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise DamagedFile(f"'{path}' cannot be read: {getattr(exc, 'strerror', None) or _one_line(exc)}"
+                          ) from None
+    if not rows or not rows[0] or rows[0][0] != "step":
+        raise DamagedFile(f"'{path}' has no header line starting with 'step'")
+    header = rows[0]
+    if len(set(header)) != len(header):
+        raise DamagedFile(f"'{path}': the header repeats a column name")
+    body = rows[1:]
+    for i, r in enumerate(body, start=2):
+        if len(r) != len(header):
+            raise DamagedFile(f"'{path}' line {i}: {len(r)} fields, the header has {len(header)}")
+    try:
+        table = np.array(body, dtype=float).reshape(len(body), len(header))
+    except ValueError as exc:
+        raise DamagedFile(f"'{path}': not a table of numbers ({_one_line(exc)})") from None
+    if rows_expected is not None and len(body) != rows_expected:
+        raise DamagedFile(f"'{path}' has {len(body)} rows of data; the run's config says "
+                          f"{rows_expected} (steps + 1)")
+    if len(body) and not np.array_equal(table[:, 0], np.arange(len(body))):
+        raise DamagedFile(f"'{path}': the 'step' column does not count 0, 1, 2, ...")
+    return {name: table[:, k] for k, name in enumerate(header)}
+
+
+def read_trajectory(path: Path, steps: int, n: int) -> dict[str, np.ndarray]:
+    """Every array of a trajectory.npz, each checked to be (steps+1, n, ...)."""
+    if not path.is_file():
+        raise DamagedFile(f"'{path}' is missing" if not path.exists() else f"'{path}' is not a file")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zipfile.LargeZipFile, KeyError,
+            RuntimeError) as exc:
+        raise DamagedFile(f"'{path}' is not a readable .npz archive (truncated or corrupt: "
+                          f"{_one_line(exc)})") from None
+    except MemoryError:
+        raise DamagedFile(f"'{path}': an array is too large to load") from None
+    if "pose" not in arrays:
+        raise DamagedFile(f"'{path}' holds no 'pose' array (it has {sorted(arrays) or 'nothing'})")
+    for name, arr in arrays.items():
+        if arr.ndim < 2 or arr.shape[:2] != (steps + 1, n):
+            raise DamagedFile(f"'{path}': array '{name}' has shape {arr.shape}; the run's config "
+                              f"says ({steps + 1}, {n}, ...)")
+        if arr.dtype.kind not in "biuf":
+            raise DamagedFile(f"'{path}': array '{name}' holds {arr.dtype}, not numbers")
+    if arrays["pose"].shape[2:] != (3,) or not np.all(np.isfinite(arrays["pose"])):
+        raise DamagedFile(f"'{path}': 'pose' must be ({steps + 1}, {n}, 3) finite x, y, yaw")
+    return arrays
+
+
+def load_run(path: str | Path, arrays: bool = True) -> dict[str, Any]:
+    """Read a complete run folder, checked: config, status, machine facts, metrics columns
+    and (``arrays=True``) every trajectory array.
+
+    Returns ``{"meta": {"config", "health", ...run_info}, "config": RunConfig, "status",
+    "info", "metrics", <array name>: array, ...}``; raises :class:`OutputError` (one line,
+    naming the file and what is wrong) for a folder that is missing, unfinished or damaged.
+    """
+    from .config import ConfigError, RunConfig, validate
+
     p = Path(path)
-    status = run_status(p)
-    if status != "complete":
-        raise OutputError(f"run folder '{p}' is {status}, not a complete run")
-    meta = json.loads((p / "config.json").read_text())
-    with open(p / "metrics.csv", newline="") as f:
-        rows = list(csv.reader(f))
-    cols = {name: np.array([float(r[k]) for r in rows[1:]]) for k, name in enumerate(rows[0])}
-    with np.load(p / "trajectory.npz") as z:
-        traj = {k: z[k] for k in z.files}
-    return {"meta": meta, "metrics": cols, **traj}
+    if not p.exists():
+        raise OutputError(f"run folder '{p}' does not exist")
+    if not p.is_dir():
+        raise OutputError(f"'{p}' is not a run folder (it is a file)")
+    if not (p / STATUS_FILE).exists() and not (p / CONFIG_FILE).exists():
+        raise OutputError(f"'{p}' is not a run folder (no {STATUS_FILE} or {CONFIG_FILE})")
+    status = read_json(p / STATUS_FILE)
+    if not isinstance(status, dict) or not isinstance(status.get("status"), str):
+        raise DamagedFile(f"'{p / STATUS_FILE}' holds no status")
+    if status["status"] != "complete":
+        why = f": {status['error']}" if isinstance(status.get("error"), str) else ""
+        raise OutputError(f"run folder '{p}' is {status['status']}, not a complete run{why}")
+    meta = read_json(p / CONFIG_FILE)
+    if not isinstance(meta, dict) or not isinstance(meta.get("config"), dict):
+        raise DamagedFile(f"'{p / CONFIG_FILE}' holds no 'config' table")
+    try:
+        cfg = validate(RunConfig.from_dict(meta["config"]))
+    except ConfigError as exc:
+        raise DamagedFile(f"'{p / CONFIG_FILE}': {exc}") from None
+    info = read_json(p / INFO_FILE) if (p / INFO_FILE).exists() else {}
+    if not isinstance(info, dict):
+        raise DamagedFile(f"'{p / INFO_FILE}' is not a JSON object")
+    health = status.get("health") if isinstance(status.get("health"), dict) else {}
+    out: dict[str, Any] = {
+        "meta": {**info, "config": meta["config"], "health": health},
+        "config": cfg, "status": status, "info": info,
+        "metrics": read_metrics(p / METRICS_FILE, cfg.steps + 1),
+    }
+    if arrays:
+        out.update(read_trajectory(p / TRAJECTORY_FILE, cfg.steps, cfg.n))
+    return out

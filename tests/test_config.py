@@ -46,7 +46,7 @@ def test_unknown_names_suggest_the_closest():
         make_config(overrides={"noise_sd": 0.1})
     with pytest.raises(ConfigError, match="foot-bot constant"):
         make_config(overrides={"wheel_radius": 0.1})
-    with pytest.raises(ConfigError, match="cannot read 'abc' as int"):
+    with pytest.raises(ConfigError, match="cannot read 'abc' as an integer"):
         make_config(overrides={"n": "abc"})
 
 

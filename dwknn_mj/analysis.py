@@ -12,14 +12,13 @@ bootstrap 95 % confidence interval and a Wilcoxon signed-rank p-value.
 from __future__ import annotations
 
 import csv
-import json
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 
-from .results import run_status
-from .sweep import MANIFEST
+from .results import OutputError, load_run, run_status
+from .sweep import read_manifest
 
 METRICS = (("fw", "F_w"), ("fag", "F_ag"), ("amde", "AMDE [m]"))
 TABLE_STEPS = (400, 1200, 2000)
@@ -27,29 +26,23 @@ TABLE_STEPS = (400, 1200, 2000)
 
 def load_sweep(sweep_dir: str | Path) -> list[dict]:
     """Every complete run of a sweep: params (backend, n, k, seed, selection, ...), metrics
-    columns and health counters."""
+    columns and health counters. A damaged manifest or run folder is refused with one line
+    naming the file (:func:`dwknn_mj.sweep.read_manifest`, :func:`dwknn_mj.results.load_run`)."""
     sweep_dir = Path(sweep_dir)
-    mpath = sweep_dir / MANIFEST
-    if not mpath.is_file():
-        raise FileNotFoundError(f"'{sweep_dir}' is not a sweep folder (no {MANIFEST})")
-    manifest = json.loads(mpath.read_text())
+    manifest = read_manifest(sweep_dir)
     out = []
     for rid in sorted(manifest["runs"]):
         rdir = sweep_dir / "runs" / rid
         if run_status(rdir) != "complete":
             continue
-        meta = json.loads((rdir / "config.json").read_text())
-        c = meta["config"]
-        with open(rdir / "metrics.csv", newline="") as f:
-            rows = list(csv.reader(f))
-        cols = {name: np.array([float(r[k]) for r in rows[1:]]) for k, name in enumerate(rows[0])}
-        params = {"backend": c["backend"], "n": c["n"], "k": c["controller"]["k"],
-                  "seed": c["seed"], "selection": c["controller"]["selection"],
-                  "steps": c["steps"]}
-        out.append({"id": rid, "dir": rdir, "params": params, "metrics": cols,
-                    "health": meta.get("health", {}), "wall_s": meta.get("wall_time_s")})
+        run = load_run(rdir, arrays=False)
+        cfg = run["config"]
+        params = {"backend": cfg.backend, "n": cfg.n, "k": cfg.controller.k,
+                  "seed": cfg.seed, "selection": cfg.controller.selection, "steps": cfg.steps}
+        out.append({"id": rid, "dir": rdir, "params": params, "metrics": run["metrics"],
+                    "health": run["meta"]["health"], "wall_s": run["info"].get("wall_time_s")})
     if not out:
-        raise FileNotFoundError(f"sweep '{sweep_dir}' has no complete runs yet")
+        raise OutputError(f"sweep '{sweep_dir}' has no complete runs yet")
     return out
 
 
@@ -252,7 +245,7 @@ def compare(sweep_dir: str | Path, out: str | Path | None = None, what: str = "b
         plt.close(fig)
         paths.append(p)
     if not records:
-        raise FileNotFoundError(f"sweep '{sweep_dir}' has no runs paired by {what}")
+        raise OutputError(f"sweep '{sweep_dir}' has no runs paired by {what}")
     lines += table
     if what == "backend":
         dyn = [r for r in runs if r["params"]["backend"] == "dynamic" and r["health"]]

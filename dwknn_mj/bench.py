@@ -13,7 +13,6 @@ import math
 import multiprocessing as mp
 import resource
 import time
-from pathlib import Path
 
 STAGES = ("physics", "proximity", "rab", "controller", "metrics")
 
@@ -27,29 +26,67 @@ def bench_config(backend: str, n: int, steps: int, seed: int = 0):
                        width=10.0 * scale, height=6.0 * scale)
 
 
-def _case(backend: str, n: int, steps: int, repeats: int, queue) -> None:
-    from .simulation import simulate
+def _case(backend: str, n: int, steps: int, repeats: int, queue, parent_pid: int) -> None:
+    from .interrupts import die_with_parent
 
-    simulate(bench_config(backend, n, min(steps, 20)))  # warm-up: JIT, model compile
-    rows = []
-    for rep in range(repeats):
-        cfg = bench_config(backend, n, steps, seed=rep)
-        t0 = time.perf_counter()
-        run = simulate(cfg)
-        wall = time.perf_counter() - t0
-        rows.append({"wall": wall, **run.timing})
+    die_with_parent(parent_pid)
+    try:
+        from .simulation import simulate
+
+        simulate(bench_config(backend, n, min(steps, 20)))  # warm-up: JIT, model compile
+        rows = []
+        for rep in range(repeats):
+            cfg = bench_config(backend, n, steps, seed=rep)
+            t0 = time.perf_counter()
+            run = simulate(cfg)
+            wall = time.perf_counter() - t0
+            rows.append({"wall": wall, **run.timing})
+    except Exception as exc:  # noqa: BLE001 - the parent reports it and stops
+        queue.put(("error", f"{type(exc).__name__}: {' '.join(str(exc).split())}"))
+        return
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     queue.put((rows, peak_mb))
 
 
+class BenchError(RuntimeError):
+    """A benchmark case's process failed; the message is its error."""
+
+
+def _result_of(proc, queue, label: str):
+    """The child's result, or BenchError as soon as it fails or dies without one."""
+    import queue as queue_mod
+
+    while True:
+        try:
+            return queue.get(timeout=0.2)
+        except queue_mod.Empty:
+            if not proc.is_alive():
+                try:  # it may have put its result just before exiting
+                    return queue.get(timeout=1.0)
+                except queue_mod.Empty:
+                    raise BenchError(f"{label}: the benchmark process died (exit code "
+                                     f"{proc.exitcode}) without a result") from None
+
+
 def measure(backend: str, n: int, steps: int = 200, repeats: int = 3) -> dict:
-    """Median figures for one case, measured in a fresh process."""
+    """Median figures for one case, measured in a fresh process (that ends with this one)."""
+    import os
+
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
-    p = ctx.Process(target=_case, args=(backend, n, steps, repeats, q))
+    p = ctx.Process(target=_case, args=(backend, n, steps, repeats, q, os.getpid()))
     p.start()
-    rows, peak_mb = q.get()
-    p.join()
+    try:
+        got = _result_of(p, q, f"{backend} N = {n}")
+    finally:
+        if p.is_alive():
+            p.join(timeout=5)
+        if p.is_alive():
+            p.kill()
+            p.join()
+    if got[0] == "error":
+        raise BenchError(f"{backend} N = {n}: {got[1]}")
+    rows, peak_mb = got
     # The run of median wall time, so that its stages add up to its total.
     med = sorted(rows, key=lambda r: r["wall"] - r["setup"])[len(rows) // 2]
     per_step = {k: med[k] * 1000.0 / steps for k in ("wall", *STAGES)}
@@ -91,7 +128,21 @@ def run_bench(backends: list[str], sizes: list[int], steps: int | None = None,
 
     ``steps`` defaults to a whole 2000-step paper run on the kinematic backend (the swarm
     gets denser and slower to sense as it aggregates) and 300 steps on the dynamic one.
+    Every case is validated before the first one starts.
     """
+    from .config import ConfigError
+
+    for name, value, low in (("repeats", repeats, 1), ("steps", steps, 1)):
+        if value is not None and (isinstance(value, bool) or value < low):
+            raise ConfigError(f"parameter '{name}' = {value} is not allowed; allowed: an integer "
+                              f">= {low}")
+    for backend in backends:
+        for n in sizes:
+            bench_config(backend, n, steps or DEFAULT_STEPS[backend])  # raises ConfigError
+    if csv_path:
+        from .results import check_output_file
+
+        check_output_file(csv_path, overwrite=True, what="--csv", suffixes=(".csv",))
     rows = []
     for backend in backends:
         for n in sizes:
@@ -105,10 +156,14 @@ def run_bench(backends: list[str], sizes: list[int], steps: int | None = None,
           "build and reset, once per run, not in the per-step figures.")
     print(format_table(rows))
     if csv_path:
-        Path(csv_path).parent.mkdir(parents=True, exist_ok=True)
-        with open(csv_path, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(rows)
+        import io
+
+        from .results import write_file_atomic
+
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+        write_file_atomic(csv_path, buf.getvalue().encode())
         print(f"wrote {csv_path}")
     return rows

@@ -1,21 +1,33 @@
 """The ``dwknn`` command: model | run | render | figure2 | sweep | plot | compare | bench.
 
-Bad input (an unknown option, a parameter out of range, an output folder in the way)
-prints one message naming the problem and exits with code 2 before anything is written.
+Bad input (an unknown option, a parameter out of range, an output path that cannot be
+written, a file that cannot be read) prints one line naming the problem and exits with
+code 2 before anything is written; Ctrl-C or SIGTERM exits 130 with one line, a physics
+failure mid-run 3. No failure prints a traceback (``DWKNN_TRACEBACK=1`` shows one for an
+internal error).
 """
 
 from __future__ import annotations
 
-import argparse
-import signal
 import sys
-import time
-from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
+from . import interrupts
 
-from .config import (
+if __name__ == "__main__" or Path(sys.argv[0]).name == "dwknn":
+    # As early as possible: a SIGTERM or Ctrl-C during the imports below is honoured
+    # when main() starts, with one line and exit 130.
+    interrupts.install(defer=True)
+
+import argparse  # noqa: E402
+import os  # noqa: E402
+import signal  # noqa: E402
+import time  # noqa: E402
+from collections.abc import Sequence  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from .config import (  # noqa: E402
     BACKENDS,
     ConfigError,
     RunConfig,
@@ -27,6 +39,7 @@ from .config import (
 
 EXIT_BAD_INPUT = 2
 EXIT_PHYSICS = 3
+EXIT_INTERNAL = 1
 
 
 class Progress:
@@ -83,14 +96,15 @@ def default_out(cfg: RunConfig) -> Path:
 
 # -- commands ------------------------------------------------------------------------------
 def cmd_model(args: argparse.Namespace) -> int:
+    from .results import check_output_file, write_file_atomic
     from .simulation import initial_poses
-    from .world import write_mjcf
+    from .world import model_xml
 
+    out = check_output_file(args.out, args.overwrite, "--out", suffixes=(".xml",))
     cfg = config_from_args(args)
-    out = Path(args.out)
-    if out.exists() and not args.overwrite:
-        raise ConfigError(f"--out '{out}' exists; pass --overwrite to replace it")
-    write_mjcf(cfg, initial_poses(cfg), out)
+    xml = model_xml(cfg, initial_poses(cfg))
+    with interrupts.deferred():
+        write_file_atomic(out, xml.encode())
     print(f"wrote {out} ({cfg.n} foot-bots, seed {cfg.seed})")
     return 0
 
@@ -120,89 +134,68 @@ def _summary(run, out: Path, wall: float) -> str:
     return "\n".join(lines)
 
 
-class _Terminated(BaseException):
-    """Raised at a step boundary after SIGTERM (a BaseException, like KeyboardInterrupt)."""
-
-
-class _StopOnSigterm:
-    """Turn SIGTERM into a request to stop, honoured between control steps.
-
-    Raising from the signal handler itself would interrupt whatever runs at that moment;
-    numba's type inference swallows exceptions raised inside it, so a SIGTERM during
-    the first compile was lost and the run went on. Setting a flag is always safe.
-    """
-
-    def __init__(self) -> None:
-        self.requested = False
-        self._old = None
-
-    def __enter__(self) -> _StopOnSigterm:
-        self._old = signal.signal(signal.SIGTERM, self._handle)
-        return self
-
-    def __exit__(self, *exc) -> None:
-        # signal.signal returns None for a handler not set from Python; None cannot be restored.
-        signal.signal(signal.SIGTERM, signal.SIG_DFL if self._old is None else self._old)
-
-    def _handle(self, signum, frame) -> None:  # noqa: ARG002
-        self.requested = True
-
-    def check(self) -> None:
-        if self.requested:
-            raise _Terminated()
-
-
 def cmd_run(args: argparse.Namespace) -> int:
-    with _StopOnSigterm() as stop:  # held until the results are on disk
-        return _run(args, stop)
-
-
-def _run(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
     from .backends import PhysicsError
-    from .results import check_output_dir, write_failure, write_run
+    from .results import OutputLock, check_memory, check_output_dir, write_failure, write_run
     from .simulation import simulate
 
     cfg = config_from_args(args)
-    out = Path(args.out) if args.out else default_out(cfg)
-    check_output_dir(out, args.overwrite)
+    out = check_output_dir(args.out if args.out is not None else default_out(cfg), args.overwrite)
     video = None
     if args.video:
         from .render.video import LiveVideo, check_video_path
+        from .results import check_output_file
 
+        check_output_file(args.video, args.overwrite, "--video")
         check_video_path(args.video, args.overwrite)
-        video = LiveVideo(cfg, args.video, fps=args.fps, every=args.every,
-                          width=args.width, height=args.height)
-    progress = Progress(f"{cfg.backend} N={cfg.n}", enabled=None if not args.quiet else False)
+    check_memory(cfg)
+    with OutputLock(out):
+        check_output_dir(out, args.overwrite)  # again: another run may have filled it meanwhile
+        if args.video:
+            video = LiveVideo(cfg, args.video, fps=args.fps, every=args.every,
+                              width=args.width, height=args.height)
+        progress = Progress(f"{cfg.backend} N={cfg.n}", enabled=None if not args.quiet else False)
 
-    def tick(done: int, total: int) -> None:
-        stop.check()
-        progress(done, total)
+        def tick(done: int, total: int) -> None:
+            interrupts.check()
+            progress(done, total)
 
-    t0 = time.perf_counter()
-    try:
-        stop.check()
-        run = simulate(cfg, progress=tick, on_step=video.on_step if video else None)
-        stop.check()
-    except PhysicsError as exc:
-        if video:
-            video.abort()
-        write_failure(cfg, out, "failed", str(exc))
-        print(f"dwknn run: physics failure: {exc}; recorded in {out}/status.json", file=sys.stderr)
-        return EXIT_PHYSICS
-    except (KeyboardInterrupt, _Terminated):
-        print("\ndwknn run: interrupted; no results written", file=sys.stderr)
-        if video:
-            video.abort()
-        return 130
-    wall = time.perf_counter() - t0
-    write_run(run, out, extra={"wall_time_s": wall})
-    if video:
-        video.close()
+        t0 = time.perf_counter()
+        try:
+            # Signals are recorded and honoured between control steps (and between the files
+            # of the final write): raising inside numba's compiler would be swallowed.
+            with interrupts.deferred():
+                run = simulate(cfg, progress=tick, on_step=video.on_step if video else None)
+                wall = time.perf_counter() - t0
+                write_run(run, out, extra={"wall_time_s": wall})
+                if video:
+                    video.close()
+        except PhysicsError as exc:
+            if video:
+                video.abort()
+            write_failure(cfg, out, "failed", str(exc))
+            print(f"dwknn run: physics failure: {exc}; recorded in {out}/status.json",
+                  file=sys.stderr)
+            return EXIT_PHYSICS
+        except BaseException as exc:
+            if video:
+                video.abort()
+            if interrupts.is_interrupt(exc):
+                print(("\n" if progress.enabled else "") + f"dwknn run: interrupted "
+                      f"({_signal_name(exc)}); no results written", file=sys.stderr)
+                return interrupts.EXIT_INTERRUPTED
+            raise
     if not args.quiet:
         print(_summary(run, out, wall))
         if video:
             print(f"  video in {args.video}")
     return 0
+
+
+def _signal_name(exc: BaseException) -> str:
+    while exc is not None and not isinstance(exc, KeyboardInterrupt):
+        exc = exc.__cause__ or exc.__context__
+    return signal.Signals(exc.signum).name if isinstance(exc, interrupts.Interrupted) else "SIGINT"
 
 
 def cmd_render(args: argparse.Namespace) -> int:
@@ -217,7 +210,12 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 def cmd_figure2(args: argparse.Namespace) -> int:
     from .render.figures import figure2
+    from .results import check_output_file
 
+    prefix = str(args.out)
+    for ext in (".png", ".pdf"):
+        name = prefix[: -len(ext)] if prefix.endswith((".png", ".pdf")) else prefix
+        check_output_file(name + ext, overwrite=True, what="--out")
     paths = figure2(args.run_dirs, args.out, steps=tuple(args.steps_at))
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
@@ -232,7 +230,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 def cmd_plot(args: argparse.Namespace) -> int:
     from .analysis import plot_sweep
+    from .results import check_output_dir
 
+    if args.out is not None:
+        check_output_dir(args.out, overwrite=True, must_be_empty=False)
     for p in plot_sweep(args.sweep_dir, args.out):
         print(f"wrote {p}")
     return 0
@@ -240,7 +241,10 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     from .analysis import compare
+    from .results import check_output_dir
 
+    if args.out is not None:
+        check_output_dir(args.out, overwrite=True, must_be_empty=False)
     for p in compare(args.sweep_dir, args.out, what=args.what):
         print(f"wrote {p}")
     return 0
@@ -262,8 +266,8 @@ def _video_args(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="dwknn", description=__doc__.splitlines()[0])
-    sub = ap.add_subparsers(dest="command", required=True)
+    ap = _OneLineParser(prog="dwknn", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True, parser_class=_OneLineParser)
 
     p = sub.add_parser("model", help="write the generated MJCF world of N foot-bots")
     _config_args(p)
@@ -329,24 +333,78 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    from .results import OutputError
+class _OneLineParser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (the problem and where to read more)."""
 
-    if args.command == "render" or getattr(args, "video", None):
-        # MuJoCo fixes its GL backend when first imported: choose it before anything does.
-        from .render.gl import RenderUnavailable, select_gl
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {' '.join(message.split())} "
+                                  f"(see {self.prog} --help)\n")
 
-        try:
-            select_gl()
-        except RenderUnavailable as exc:
-            print(f"dwknn {args.command}: error: {exc}", file=sys.stderr)
-            return EXIT_BAD_INPUT
+
+def _report(command: str, exc: BaseException) -> int:
+    """One line for any failure; the exit code says which kind."""
+    label = f"dwknn {command}" if command else "dwknn"
+    text = " ".join(str(exc).split())
+    if interrupts.is_interrupt(exc):
+        print(f"{label}: interrupted ({_signal_name(exc)})", file=sys.stderr)
+        return interrupts.EXIT_INTERRUPTED
     try:
-        return int(args.func(args) or 0)
-    except (ConfigError, OutputError, FileNotFoundError) as exc:
-        print(f"dwknn {args.command}: error: {exc}", file=sys.stderr)
+        from .backends import PhysicsError
+        from .bench import BenchError
+        from .results import OutputError
+    except Exception:  # noqa: BLE001 - the failure may be that these cannot be imported
+        PhysicsError = BenchError = OutputError = ConfigError  # noqa: N806
+    if isinstance(exc, (ConfigError, OutputError)):
+        print(f"{label}: error: {text}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if isinstance(exc, PhysicsError):
+        print(f"{label}: physics failure: {text}", file=sys.stderr)
+        return EXIT_PHYSICS
+    if isinstance(exc, BenchError):
+        print(f"{label}: a benchmark run failed: {text}", file=sys.stderr)
+        return EXIT_PHYSICS
+    if isinstance(exc, OSError):
+        where = f" '{exc.filename}'" if exc.filename else ""
+        print(f"{label}: error:{where} {exc.strerror or text}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if isinstance(exc, MemoryError):
+        print(f"{label}: error: out of memory; use fewer --steps or robots", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if os.environ.get("DWKNN_TRACEBACK"):
+        import traceback
+
+        traceback.print_exception(exc)
+    print(f"{label}: internal error: {type(exc).__name__}: {text} (a bug: please report it; "
+          "DWKNN_TRACEBACK=1 shows where)", file=sys.stderr)
+    return EXIT_INTERNAL
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The ``dwknn`` command; returns the exit code (0, 2 bad input, 3 physics, 130 interrupt)."""
+    old = (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM))
+    interrupts.install()
+    command = ""
+    try:
+        interrupts.release()  # a signal that arrived during start-up ends the command here
+        args = build_parser().parse_args(argv)
+        command = args.command
+        if args.command == "render" or getattr(args, "video", None):
+            # MuJoCo fixes its GL backend when first imported: choose it before anything does.
+            from .render.gl import RenderUnavailable, select_gl
+
+            try:
+                select_gl()
+            except RenderUnavailable as exc:
+                print(f"dwknn {args.command}: error: {exc}", file=sys.stderr)
+                return EXIT_BAD_INPUT
+        return int(args.func(args) or 0)
+    except SystemExit:
+        raise
+    except BaseException as exc:  # noqa: BLE001 - every failure ends in one line
+        return _report(command, exc)
+    finally:
+        for signum, handler in zip((signal.SIGINT, signal.SIGTERM), old, strict=True):
+            signal.signal(signum, signal.SIG_DFL if handler is None else handler)
 
 
 if __name__ == "__main__":

@@ -20,6 +20,24 @@ def placement_region(cfg: RunConfig) -> tuple[float, float, float, float]:
     return x0, x1, y0, y1
 
 
+def _check_room_among(obstacles: np.ndarray, cfg: RunConfig,
+                      bounds: tuple[float, float, float, float], region: str) -> None:
+    """Refuse obstacles that leave no free spot for a robot (a 1 cm grid of candidate
+    centres, the placement rule's clearance from every box)."""
+    x0, x1, y0, y1 = bounds
+    nx = min(int((x1 - x0) / 0.01) + 2, 2000)
+    ny = min(int((y1 - y0) / 0.01) + 2, 2000)
+    xs, ys = np.linspace(x0, x1, nx), np.linspace(y0, y1, ny)
+    for row in np.array_split(np.arange(ny), max(1, ny // 50)):
+        grid = np.column_stack([np.repeat(xs[None, :], len(row), 0).ravel(),
+                                np.repeat(ys[row], nx)])
+        if np.any(np.all(clear_of_boxes(grid, cfg.robot.body_radius, obstacles)
+                         >= cfg.arena.wall_clearance, axis=1)):
+            return
+    raise ConfigError(f"parameter 'obstacles' leaves no room for a robot in the placement region "
+                      f"{region} (each robot needs {cfg.arena.wall_clearance} m clearance from them)")
+
+
 def random_poses(cfg: RunConfig, rng: np.random.Generator) -> np.ndarray:
     """Poses (N, 3) as x, y, yaw; a swarm that does not fit raises ConfigError.
 
@@ -40,6 +58,8 @@ def random_poses(cfg: RunConfig, rng: np.random.Generator) -> np.ndarray:
             f"parameter 'n' = {n} is not allowed; at most about {int(capacity)} robots fit in "
             f"the placement region {region}")
     obstacles = arena_boxes(cfg.arena.width, cfg.arena.height, cfg.arena.obstacles)[4:]
+    if len(obstacles):
+        _check_room_among(obstacles, cfg, (x0, x1, y0, y1), region)
     placed = np.empty((n, 2))
     count = 0
     tries = 0
@@ -58,10 +78,11 @@ def random_poses(cfg: RunConfig, rng: np.random.Generator) -> np.ndarray:
                 if count == n:
                     break
         if tries > MAX_TRIES_PER_ROBOT:
+            among = f" among {len(obstacles)} obstacles" if len(obstacles) else ""
             raise ConfigError(
-                f"parameter 'n' = {n} is not allowed: placed only {count} robots in {region} "
-                f"with {cfg.arena.body_clearance} m clearance; use fewer robots or a larger "
-                f"arena/region")
+                f"parameter 'n' = {n} is not allowed: placed only {count} robots in {region}"
+                f"{among} with {cfg.arena.body_clearance} m clearance; use fewer robots or a "
+                f"larger arena/region" + (" or fewer obstacles" if among else ""))
         tries += batch - len(cand)
     yaw = rng.uniform(-np.pi, np.pi, n)
     return np.column_stack([placed, yaw])

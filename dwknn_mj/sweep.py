@@ -18,6 +18,14 @@ each written atomically by its worker). Re-running the same command skips the ru
 folder is complete and redoes the rest; a kill at any moment loses at most the runs in
 flight. Execution goes through a ``concurrent.futures`` executor: local worker processes
 by default, or a Dask cluster's executor with ``--scheduler`` (one code path).
+
+Before the first run starts, every grid point is validated and placed, duplicates (by
+resolved configuration) and conflicting keys (``K`` with ``k``, ``seeds`` with ``seed``,
+one parameter in [base] and [grid]) are refused, the output folder is checked (a
+non-empty folder that is not this sweep's own is refused) and locked, the memory of the
+concurrent runs is estimated and the scheduler is reached. Local workers end when the
+coordinator dies, however it dies; Ctrl-C or SIGTERM stops them, removes their half
+written folders and exits 130; the next call resumes.
 """
 
 from __future__ import annotations
@@ -29,18 +37,43 @@ import shutil
 import sys
 import time
 from concurrent.futures import Executor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
-from .config import ConfigError, RunConfig, apply_overrides, load_toml, validate
-from .results import run_status
+from . import interrupts
+from .config import ConfigError, RunConfig, _field_index, apply_overrides, load_toml, validate
+from .results import (
+    DamagedFile,
+    OutputError,
+    OutputLock,
+    check_memory,
+    check_output_dir,
+    json_bytes,
+    read_json,
+    run_status,
+    write_file_atomic,
+)
 
 MANIFEST = "manifest.json"
 ID_KEYS = ("backend", "n", "k", "seed")  # always named in a run id, in this order
+EXIT_RUN_FAILED = 3
+
+
+def _target(name: str) -> tuple[str, str] | None:
+    """The (section, field) a parameter name sets, None for an unknown name."""
+    cfg = RunConfig()
+    hit = _field_index(cfg).get(name)
+    if hit is None:
+        return None
+    owner, attr = hit
+    section = next((f for f in ("controller", "rab", "arena", "dynamic")
+                    if getattr(cfg, f) is owner), "run")
+    return section, attr
 
 
 def load_grid(path: str | Path) -> tuple[dict[str, Any], dict[str, list]]:
-    """(base overrides, grid axes) from a grid TOML file."""
+    """(base overrides, grid axes) from a grid TOML file; conflicting keys are refused."""
     data = load_toml(path)
     base = {k[len("base."):]: v for k, v in data.items() if k.startswith("base.")}
     grid: dict[str, list] = {}
@@ -51,45 +84,80 @@ def load_grid(path: str | Path) -> tuple[dict[str, Any], dict[str, list]]:
             continue
         name = key[len("grid."):]
         if name == "seeds":
-            if not (isinstance(value, int) and value >= 1):
-                raise ConfigError(f"grid file '{path}': 'seeds' = {value!r}; allowed: an integer >= 1")
+            if isinstance(value, bool) or not (isinstance(value, int) and 1 <= value <= 100_000):
+                raise ConfigError(f"grid file '{path}': 'seeds' = {value!r}; allowed: an integer "
+                                  "in [1, 100000]")
+            if any(_target(k) == ("run", "seed") for k in grid):
+                raise ConfigError(f"grid file '{path}': 'seeds' and 'seed' both set the seeds; "
+                                  "give only one")
             grid["seed"] = list(range(value))
-        else:
-            grid[name] = value if isinstance(value, list) else [value]
-            if not grid[name]:
-                raise ConfigError(f"grid file '{path}': '{name}' is an empty list")
+            continue
+        if name == "seed" and "seed" in grid:
+            raise ConfigError(f"grid file '{path}': 'seeds' and 'seed' both set the seeds; give "
+                              "only one")
+        grid[name] = value if isinstance(value, list) else [value]
+        if not grid[name]:
+            raise ConfigError(f"grid file '{path}': '{name}' is an empty list")
     if not grid:
         raise ConfigError(f"grid file '{path}' has no [grid] table")
+    owners: dict[tuple[str, str], str] = {}
+    for where, names in (("[base]", base), ("[grid]", grid)):
+        for name in names:
+            t = _target(name)
+            if t is None:
+                continue  # unknown: apply_overrides names it, with a suggestion
+            if t in owners:
+                raise ConfigError(f"grid file '{path}': {owners[t]} and {where} '{name}' set the "
+                                  "same parameter; give it once")
+            owners[t] = f"{where} '{name}'"
     return base, grid
 
 
 def _canonical(name: str) -> str:
     """The bare field name a grid key refers to (for ids)."""
-    cfg = RunConfig()
-    from .config import _field_index
-
-    owner, attr = _field_index(cfg)[name]
+    t = _target(name)
+    attr = t[1] if t else name
     return {"range": "Dr"}.get(attr, attr)
 
 
 def expand(base: dict[str, Any], grid: dict[str, list]) -> list[dict[str, Any]]:
-    """Every run of the grid as (id, overrides), validated up front (nothing runs if one
-    combination is invalid)."""
+    """Every run of the grid as (id, overrides, config), validated and placed up front
+    (nothing runs if one combination is invalid or cannot be placed); two points with the
+    same resolved configuration are refused."""
+    from .simulation import initial_poses
+
     axes = list(grid)
     runs = []
+    by_config: dict[bytes, str] = {}
+    placed: set[bytes] = set()
     for values in itertools.product(*(grid[a] for a in axes)):
-        overrides = {**base, **dict(zip(axes, values, strict=True))}
-        cfg = validate(apply_overrides(RunConfig(), overrides))
+        point = dict(zip(axes, values, strict=True))
+        overrides = {**base, **point}
+        where = ", ".join(f"{a} = {v!r}" for a, v in point.items())
+        try:
+            cfg = validate(apply_overrides(RunConfig(), overrides))
+            key = json_bytes({"seed": cfg.seed, "n": cfg.n, "arena": cfg.to_dict()["arena"]})
+            if key not in placed:
+                initial_poses(cfg)
+                placed.add(key)
+        except ConfigError as exc:
+            raise ConfigError(f"grid point {where}: {exc}") from None
         named = {"backend": cfg.backend, "n": cfg.n, "k": cfg.controller.k, "seed": cfg.seed}
-        extra = [f"{_canonical(a)}={v}" for a, v in zip(axes, values, strict=True)
+        extra = [f"{_canonical(a)}={v}" for a, v in point.items()
                  if _canonical(a) not in ID_KEYS and a not in ("K", "N")]
         rid = f"{named['backend']}-n{named['n']}-k{named['k']}-seed{named['seed']}"
         if extra:
             rid += "-" + "-".join(str(e).replace("/", "_").replace(" ", "") for e in extra)
-        runs.append({"id": rid, "overrides": overrides, "config": cfg.to_dict()})
+        resolved = json_bytes(cfg.to_dict())
+        if resolved in by_config:
+            raise ConfigError(f"grid points '{by_config[resolved]}' and '{rid}' are the same run "
+                              "(equal resolved configurations); remove the duplicate values")
+        by_config[resolved] = rid
+        runs.append({"id": rid, "overrides": overrides, "config": cfg})
     ids = [r["id"] for r in runs]
     if len(set(ids)) != len(ids):
-        raise ConfigError("grid has duplicate combinations")
+        dup = next(i for i in ids if ids.count(i) > 1)
+        raise ConfigError(f"grid has two different runs named '{dup}'; make the values distinct")
     return runs
 
 
@@ -111,10 +179,29 @@ def run_one(run_dir: str, overrides: dict[str, Any]) -> tuple[str, str, float]:
     return run_dir, "complete", wall
 
 
+def read_manifest(sweep_dir: str | Path) -> dict[str, Any]:
+    """A sweep folder's manifest, checked; one line naming the problem otherwise."""
+    d = Path(sweep_dir)
+    if not d.exists():
+        raise OutputError(f"sweep folder '{d}' does not exist")
+    if not d.is_dir():
+        raise OutputError(f"'{d}' is not a sweep folder (it is a file)")
+    if not (d / MANIFEST).exists():
+        raise OutputError(f"'{d}' is not a sweep folder (no {MANIFEST})")
+    m = read_json(d / MANIFEST, "sweep manifest")
+    ok = (isinstance(m, dict) and isinstance(m.get("runs"), dict) and isinstance(m.get("grid"), dict)
+          and isinstance(m.get("base"), dict)
+          and all(isinstance(r, dict) and isinstance(r.get("state"), str) for r in m["runs"].values()))
+    if not ok:
+        raise DamagedFile(f"sweep manifest '{d / MANIFEST}' lacks its 'grid', 'base' or 'runs' tables")
+    if any("/" in rid or rid in ("", ".", "..") for rid in m["runs"]):
+        raise DamagedFile(f"sweep manifest '{d / MANIFEST}' names a run outside the sweep folder")
+    return m
+
+
 def _write_manifest(out: Path, manifest: dict) -> None:
-    tmp = out / f".{MANIFEST}.tmp"
-    tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True))
-    os.replace(tmp, out / MANIFEST)
+    with interrupts.deferred():
+        write_file_atomic(out / MANIFEST, json_bytes(manifest))
 
 
 def _clean_stale(runs_dir: Path) -> int:
@@ -128,15 +215,28 @@ def _clean_stale(runs_dir: Path) -> int:
     return count
 
 
-def make_executor(workers: int | None, scheduler: str | None) -> tuple[Executor, Any]:
-    """A concurrent.futures executor: local processes, or a Dask cluster's."""
+def connect(scheduler: str):
+    """A Dask client for ``scheduler``, or a ConfigError saying why it cannot be reached."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ConfigError("--scheduler needs the 'distributed' package: "
+                          "pip install 'dwknn-mj[dask]'") from None
+    if "://" not in scheduler or not scheduler.split("://", 1)[1]:
+        raise ConfigError(f"--scheduler '{scheduler}' is not an address like tcp://HOST:PORT")
+    try:
+        return Client(scheduler, timeout="10s")
+    except (OSError, TimeoutError, ValueError, TypeError) as exc:
+        raise ConfigError(f"--scheduler '{scheduler}' cannot be reached: "
+                          f"{' '.join(str(exc).split())[:200]}") from None
+
+
+def make_executor(workers: int | None, scheduler: str | None,
+                  client: Any = None) -> tuple[Executor, Any]:
+    """A concurrent.futures executor: local processes (which end with this process), or
+    a Dask cluster's."""
     if scheduler:
-        try:
-            from distributed import Client
-        except ImportError as exc:
-            raise ConfigError("--scheduler needs the 'distributed' package: "
-                              "pip install 'dwknn-mj[dask]'") from exc
-        client = Client(scheduler)
+        client = client or connect(scheduler)
         return client.get_executor(), client
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
@@ -144,25 +244,57 @@ def make_executor(workers: int | None, scheduler: str | None) -> tuple[Executor,
     n = workers or os.cpu_count() or 1
     if n < 1:
         raise ConfigError(f"parameter 'workers' = {n} is not allowed; allowed: an integer >= 1")
-    return ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn")), None
+    return ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"),
+                               initializer=interrupts.die_with_parent,
+                               initargs=(os.getpid(),)), None
+
+
+def _stop_local_workers(executor: Executor) -> None:
+    """Kill local worker processes now (their runs are redone on resume)."""
+    procs = list(getattr(executor, "_processes", {}).values())
+    for proc in procs:
+        if proc.is_alive():
+            proc.kill()
+    for proc in procs:
+        proc.join(timeout=10)
 
 
 def run_sweep(grid_file: str | Path, out: str | Path, workers: int | None = None,
               scheduler: str | None = None, quiet: bool = False) -> int:
-    """Run (or resume) the grid in ``grid_file`` into ``out``; 0 when every run completed."""
+    """Run (or resume) the grid in ``grid_file`` into ``out``; 0 when every run completed,
+    3 when some failed, 130 when interrupted."""
     from .cli import Progress
 
-    if workers is not None and workers < 1:
-        raise ConfigError(f"parameter 'workers' = {workers} is not allowed; allowed: an integer >= 1")
+    if workers is not None and (isinstance(workers, bool) or workers < 1 or workers > 1024):
+        raise ConfigError(f"parameter 'workers' = {workers} is not allowed; allowed: an integer "
+                          "in [1, 1024]")
     base, grid = load_grid(grid_file)
     runs = expand(base, grid)
-    out = Path(out)
-    runs_dir = out / "runs"
-    old = None
-    if (out / MANIFEST).is_file():
-        old = json.loads((out / MANIFEST).read_text())
-        if old.get("grid") != grid or old.get("base") != base:
+    out = check_output_dir(out, overwrite=True, what="--out", must_be_empty=False)
+    if out.is_dir() and any(out.iterdir()):
+        old = read_manifest(out) if (out / MANIFEST).exists() else None
+        if old is None:
+            raise OutputError(f"--out '{out}' is not empty and holds no sweep; use an empty or new "
+                              "folder")
+        if old.get("grid") != json.loads(json_bytes(grid)) or old.get("base") != json.loads(
+                json_bytes(base)):
             raise ConfigError(f"'{out}' holds a different sweep; use another --out")
+    n_local = 1 if scheduler else min(workers or os.cpu_count() or 1, max(len(runs), 1))
+    largest = max(runs, key=lambda r: (r["config"].steps + 1) * r["config"].n * r["config"].controller.k)
+    check_memory(largest["config"], copies=n_local)
+    client = connect(scheduler) if scheduler else None
+    try:
+        with OutputLock(out):
+            return _run_locked(runs, grid, base, grid_file, out, workers, scheduler, client,
+                               quiet, Progress)
+    finally:
+        if client is not None:
+            client.close()
+
+
+def _run_locked(runs, grid, base, grid_file, out: Path, workers, scheduler, client, quiet,
+                progress_cls) -> int:
+    runs_dir = out / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     _clean_stale(runs_dir)
     state = {}
@@ -177,28 +309,59 @@ def run_sweep(grid_file: str | Path, out: str | Path, workers: int | None = None
     done0 = len(runs) - len(todo)
     if not quiet:
         print(f"sweep: {len(runs)} runs, {done0} already done, {len(todo)} to run", flush=True)
-    progress = Progress("sweep", enabled=None if not quiet else False)
+    progress = progress_cls("sweep", enabled=None if not quiet else False)
     failed = sum(1 for s in state.values() if s == "failed")
-    executor, client = make_executor(workers, scheduler)
+    if not todo:
+        return _finish(out, runs, failed, quiet)
+    executor, _ = make_executor(workers, scheduler, client)
+    finished = False
     try:
         futures = {executor.submit(run_one, str(runs_dir / r["id"]), r["overrides"]): r["id"]
                    for r in todo}
         for k, fut in enumerate(as_completed(futures), start=1):
             rid = futures[fut]
-            _, status, wall = fut.result()
+            try:
+                _, status, _wall = fut.result()
+            except BrokenProcessPool:
+                raise
+            except Exception as exc:  # noqa: BLE001 - one run's error fails that run only
+                status = "failed"
+                manifest["runs"][rid]["error"] = " ".join(str(exc).split()) or type(exc).__name__
             manifest["runs"][rid]["state"] = status
-            manifest["runs"][rid]["wall_s"] = round(wall, 3)
             failed += status == "failed"
             _write_manifest(out, manifest)
             progress(k, len(todo))
+        finished = True
+    except BrokenProcessPool:
+        _stop_local_workers(executor)
+        _clean_stale(runs_dir)
+        print(f"dwknn sweep: a worker process died (killed, or out of memory); the completed runs "
+              f"are kept in {runs_dir}, rerun the same command to resume", file=sys.stderr)
+        return EXIT_RUN_FAILED
+    except BaseException as exc:
+        if interrupts.is_interrupt(exc):
+            if client is None:
+                _stop_local_workers(executor)
+            _clean_stale(runs_dir)
+            done = sum(1 for r in manifest["runs"].values() if r["state"] == "complete")
+            print(f"dwknn sweep: interrupted; {done} of {len(runs)} runs complete in {runs_dir}, "
+                  "rerun the same command to resume", file=sys.stderr)
+            return interrupts.EXIT_INTERRUPTED
+        raise
     finally:
         if client is None:
+            if not finished:
+                _stop_local_workers(executor)
             executor.shutdown(wait=True, cancel_futures=True)
         else:
-            executor.shutdown(wait=True)
-        if client is not None:
-            client.close()
-    if not quiet:
-        print(f"sweep: {len(runs) - failed} complete, {failed} failed; manifest in "
-              f"{out / MANIFEST}", file=sys.stderr if failed else sys.stdout)
-    return 1 if failed else 0
+            executor.shutdown(wait=finished)
+    return _finish(out, runs, failed, quiet)
+
+
+def _finish(out: Path, runs: list[dict], failed: int, quiet: bool) -> int:
+    if failed:
+        print(f"dwknn sweep: {failed} of {len(runs)} runs failed (see {out / MANIFEST} and their "
+              "status.json)", file=sys.stderr)
+    elif not quiet:
+        print(f"sweep: {len(runs)} complete; manifest in {out / MANIFEST}")
+    return EXIT_RUN_FAILED if failed else 0

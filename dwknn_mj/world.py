@@ -81,11 +81,16 @@ def build_spec(cfg: RunConfig, poses: np.ndarray) -> mujoco.MjSpec:
     return spec
 
 
-def write_mjcf(cfg: RunConfig, poses: np.ndarray, path: str | Path) -> Path:
-    """Write the composed world as a standalone MJCF file (loads in stock MuJoCo)."""
+def model_xml(cfg: RunConfig, poses: np.ndarray) -> str:
+    """The composed world as standalone MJCF text (loads in stock MuJoCo)."""
     spec = build_spec(cfg, poses)
     spec.compile()
-    xml = spec.to_xml()
+    return spec.to_xml()
+
+
+def write_mjcf(cfg: RunConfig, poses: np.ndarray, path: str | Path) -> Path:
+    """Write the composed world as a standalone MJCF file (loads in stock MuJoCo)."""
+    xml = model_xml(cfg, poses)
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(xml)

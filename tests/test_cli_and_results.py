@@ -21,11 +21,13 @@ def test_run_writes_the_documented_files(tmp_path):
     out = tmp_path / "r"
     assert main(["run", "-n", "12", "-k", "2", "--steps", "30", "--seed", "3", "--out", str(out),
                  "--set", "d0=0.25", "--quiet"]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["config.json", "metrics.csv", "status.json",
-                                                     "trajectory.npz"]
+    assert sorted(p.name for p in out.iterdir()) == ["config.json", "metrics.csv", "run_info.json",
+                                                     "status.json", "trajectory.npz"]
     meta = json.loads((out / "config.json").read_text())
     assert meta["config"]["controller"]["d0"] == 0.25 and meta["config"]["seed"] == 3
-    assert {"mujoco", "numpy", "dwknn_mj"} <= set(meta["versions"])
+    assert list(meta) == ["config"]  # nothing the machine decides
+    info = json.loads((out / "run_info.json").read_text())
+    assert {"mujoco", "numpy", "dwknn_mj"} <= set(info["versions"]) and info["wall_time_s"] > 0
     rows = list(csv.reader(open(out / "metrics.csv")))
     assert rows[0] == ["step", "fw", "fag", "amde", "clusters", "largest_cluster"]
     assert len(rows) == 32 and rows[1][1] == "nan" and rows[1][3] == "nan"
@@ -74,8 +76,13 @@ def test_same_seed_bit_identical_files(tmp_path, backend, n, steps):
         assert main(["run", "--backend", backend, "-n", str(n), "-k", "3", "--steps", str(steps),
                      "--seed", "5", "--out", str(out), "--quiet"]) == 0
         outs.append(out)
-    for name in ("metrics.csv", "trajectory.npz"):
-        assert (outs[0] / name).read_bytes() == (outs[1] / name).read_bytes()
+    # Every file the seed decides is byte-identical; only run_info.json (timings, versions,
+    # host) may differ, and it does (its wall times).
+    seed_files = sorted(p.name for p in outs[0].iterdir() if p.name != "run_info.json")
+    assert seed_files == ["config.json", "metrics.csv", "status.json", "trajectory.npz"]
+    for name in seed_files:
+        assert (outs[0] / name).read_bytes() == (outs[1] / name).read_bytes(), name
+    assert (outs[0] / "run_info.json").read_bytes() != (outs[1] / "run_info.json").read_bytes()
     out = tmp_path / "other"
     main(["run", "--backend", backend, "-n", str(n), "-k", "3", "--steps", str(steps),
           "--seed", "6", "--out", str(out), "--quiet"])

@@ -37,8 +37,8 @@ def load_sweep(sweep_dir: str | Path) -> list[dict]:
             continue
         run = load_run(rdir, arrays=False)
         cfg = run["config"]
-        params = {"backend": cfg.backend, "n": cfg.n, "k": cfg.controller.k,
-                  "seed": cfg.seed, "selection": cfg.controller.selection, "steps": cfg.steps}
+        params = {"backend": cfg.backend, "n": cfg.n, "k": getattr(cfg.controller.params, "k", None),
+                  "seed": cfg.seed, "selection": cfg.controller.name, "steps": cfg.steps}
         out.append({"id": rid, "dir": rdir, "params": params, "metrics": run["metrics"],
                     "health": run["meta"]["health"], "wall_s": run["info"].get("wall_time_s")})
     if not out:

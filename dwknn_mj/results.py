@@ -41,7 +41,6 @@ from typing import Any
 import numpy as np
 
 from . import interrupts
-from .metrics import COLUMNS
 
 CONFIG_FILE = "config.json"
 STATUS_FILE = "status.json"
@@ -340,9 +339,13 @@ def _describe(holder_text: str) -> str:
 
 # -- memory ----------------------------------------------------------------------------------
 def recorded_bytes_per_robot_step(cfg) -> int:
-    """Bytes a run records per robot per step: pose (3 float64), ground-truth speed, and
-    DW-KNN's telemetry (links K int32, density and speed float64)."""
-    return 3 * 8 + 8 + 4 * cfg.controller.k + 2 * 8
+    """Bytes a run records per robot per step: pose (3 float64), ground-truth speed, and the
+    controller's telemetry, taken as DW-KNN's (links K int32, density and speed float64)
+    for a controller with a K and as 32 bytes for others (telemetry shapes are known only
+    once the controller has run a step)."""
+    k = getattr(cfg.controller.params, "k", None)
+    telemetry = 4 * k + 2 * 8 if isinstance(k, int) else 32
+    return 3 * 8 + 8 + telemetry
 
 
 def available_memory() -> int | None:
@@ -401,13 +404,16 @@ def check_memory(cfg, copies: int = 1) -> int:
 
 
 def metrics_csv(series: dict[str, np.ndarray]) -> str:
-    """The metrics table as CSV text, full float precision (repr), 'nan' where undefined."""
+    """The metrics table as CSV text, columns in the order given: integer columns as
+    integers, the others at full float precision (repr), 'nan' where undefined."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(COLUMNS)
-    for row in zip(*(series[c] for c in COLUMNS), strict=True):
-        w.writerow([int(row[0]), *(repr(float(x)) for x in row[1:4]), int(row[4]),
-                    repr(float(row[5]))])
+    names = list(series)
+    w.writerow(names)
+    fmt = [int if np.issubdtype(np.asarray(series[c]).dtype, np.integer)
+           else (lambda x: repr(float(x))) for c in names]
+    for row in zip(*(series[c] for c in names), strict=True):
+        w.writerow([f(x) for f, x in zip(fmt, row, strict=True)])
     return buf.getvalue()
 
 
@@ -422,6 +428,16 @@ def npz_bytes(**arrays: np.ndarray) -> bytes:
             with zf.open(info, "w") as f:
                 np.lib.format.write_array(f, np.asarray(arr), allow_pickle=False)
     return buf.getvalue()
+
+
+def trajectory_arrays(run) -> dict[str, np.ndarray]:
+    """What trajectory.npz holds: ``pose``, then the controller's telemetry in the order it
+    recorded it, then the loop's own arrays (``ground_speed``)."""
+    from .simulation import LOOP_ARRAYS
+
+    own = {k: v for k, v in run.telemetry.items() if k not in LOOP_ARRAYS}
+    loop = {k: run.telemetry[k] for k in LOOP_ARRAYS if k in run.telemetry}
+    return {"pose": run.pose, **own, **loop}
 
 
 def _write_bytes(folder: Path, name: str, data: bytes) -> None:
@@ -490,8 +506,7 @@ def write_run(run, out: str | Path, extra: dict[str, Any] | None = None) -> Path
     files = {
         CONFIG_FILE: json_bytes({"config": run.config.to_dict()}),
         METRICS_FILE: metrics_csv(run.metrics).encode(),
-        TRAJECTORY_FILE: npz_bytes(pose=run.pose, links=run.links, density=run.density,
-                                   speed=run.speed),
+        TRAJECTORY_FILE: npz_bytes(**trajectory_arrays(run)),
         STATUS_FILE: json_bytes({"status": "complete", "health": run.health}),
         INFO_FILE: json_bytes(run_info(run, extra)),
     }

@@ -51,6 +51,7 @@ from .results import (
     check_output_dir,
     json_bytes,
     read_json,
+    recorded_bytes_per_robot_step,
     run_status,
     write_file_atomic,
 )
@@ -67,8 +68,9 @@ def _target(name: str) -> tuple[str, str] | None:
     if hit is None:
         return None
     owner, attr = hit
-    section = next((f for f in ("controller", "rab", "arena", "dynamic")
-                    if getattr(cfg, f) is owner), "run")
+    if owner is cfg.controller or owner is cfg.controller.params:
+        return "controller", attr
+    section = next((f for f in ("rab", "arena", "dynamic") if getattr(cfg, f) is owner), "run")
     return section, attr
 
 
@@ -116,8 +118,16 @@ def load_grid(path: str | Path) -> tuple[dict[str, Any], dict[str, list]]:
 def _canonical(name: str) -> str:
     """The bare field name a grid key refers to (for ids)."""
     t = _target(name)
+    if t == ("controller", "name"):
+        return "controller"
     attr = t[1] if t else name
     return {"range": "Dr"}.get(attr, attr)
+
+
+def run_name(cfg: RunConfig) -> str:
+    """``backend-n<N>-k<K>-seed<S>`` (``-k<K>`` only for controllers that have a K)."""
+    k = getattr(cfg.controller.params, "k", None)
+    return f"{cfg.backend}-n{cfg.n}{'' if k is None else f'-k{k}'}-seed{cfg.seed}"
 
 
 def expand(base: dict[str, Any], grid: dict[str, list]) -> list[dict[str, Any]]:
@@ -142,10 +152,9 @@ def expand(base: dict[str, Any], grid: dict[str, list]) -> list[dict[str, Any]]:
                 placed.add(key)
         except ConfigError as exc:
             raise ConfigError(f"grid point {where}: {exc}") from None
-        named = {"backend": cfg.backend, "n": cfg.n, "k": cfg.controller.k, "seed": cfg.seed}
         extra = [f"{_canonical(a)}={v}" for a, v in point.items()
                  if _canonical(a) not in ID_KEYS and a not in ("K", "N")]
-        rid = f"{named['backend']}-n{named['n']}-k{named['k']}-seed{named['seed']}"
+        rid = run_name(cfg)
         if extra:
             rid += "-" + "-".join(str(e).replace("/", "_").replace(" ", "") for e in extra)
         resolved = json_bytes(cfg.to_dict())
@@ -164,6 +173,7 @@ def expand(base: dict[str, Any], grid: dict[str, list]) -> list[dict[str, Any]]:
 def run_one(run_dir: str, overrides: dict[str, Any]) -> tuple[str, str, float]:
     """Worker: one run into ``run_dir`` (atomic). Returns (dir, status, wall seconds)."""
     from .backends import PhysicsError
+    from .control import ControllerError
     from .results import write_failure, write_run
     from .simulation import simulate
 
@@ -171,7 +181,7 @@ def run_one(run_dir: str, overrides: dict[str, Any]) -> tuple[str, str, float]:
     t0 = time.perf_counter()
     try:
         run = simulate(cfg)
-    except PhysicsError as exc:
+    except (PhysicsError, ControllerError) as exc:
         write_failure(cfg, run_dir, "failed", str(exc))
         return run_dir, "failed", time.perf_counter() - t0
     wall = time.perf_counter() - t0
@@ -280,7 +290,8 @@ def run_sweep(grid_file: str | Path, out: str | Path, workers: int | None = None
                 json_bytes(base)):
             raise ConfigError(f"'{out}' holds a different sweep; use another --out")
     n_local = 1 if scheduler else min(workers or os.cpu_count() or 1, max(len(runs), 1))
-    largest = max(runs, key=lambda r: (r["config"].steps + 1) * r["config"].n * r["config"].controller.k)
+    largest = max(runs, key=lambda r: (r["config"].steps + 1) * r["config"].n
+                  * recorded_bytes_per_robot_step(r["config"]))
     check_memory(largest["config"], copies=n_local)
     client = connect(scheduler) if scheduler else None
     try:

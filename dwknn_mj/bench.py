@@ -136,10 +136,12 @@ def run_bench(backends: list[str], sizes: list[int], steps: int | None = None,
         if value is not None and (isinstance(value, bool) or value < low):
             raise ConfigError(f"parameter '{name}' = {value} is not allowed; allowed: an integer "
                               f">= {low}")
+    from .results import check_memory
+
     for backend in backends:
         for n in sizes:
-            bench_config(backend, n, steps or DEFAULT_STEPS[backend])  # raises ConfigError
-    if csv_path:
+            check_memory(bench_config(backend, n, steps or DEFAULT_STEPS[backend]))
+    if csv_path is not None:
         from .results import check_output_file
 
         check_output_file(csv_path, overwrite=True, what="--csv", suffixes=(".csv",))
@@ -155,7 +157,7 @@ def run_bench(backends: list[str], sizes: list[int], steps: int | None = None,
           "proximity rays, python = share of the step outside physics and rays; setup = model "
           "build and reset, once per run, not in the per-step figures.")
     print(format_table(rows))
-    if csv_path:
+    if csv_path is not None:
         import io
 
         from .results import write_file_atomic

@@ -84,8 +84,8 @@ def _config_args(p: argparse.ArgumentParser, backend_default: str | None = None)
 def config_from_args(args: argparse.Namespace) -> RunConfig:
     """Defaults < TOML < --set < explicit flags; validated."""
     cfg = RunConfig()
-    if getattr(args, "config", None):
-        apply_overrides(cfg, load_toml(args.config))
+    if getattr(args, "config", None) is not None:
+        apply_overrides(cfg, load_toml(args.config), parse_text=False)
     if getattr(args, "controller", None) is not None:  # before --set: it picks the parameters
         apply_overrides(cfg, {"controller.name": args.controller})
     apply_overrides(cfg, parse_set(getattr(args, "set", []) or []))
@@ -156,7 +156,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     out = check_output_dir(args.out if args.out is not None else default_out(cfg), args.overwrite)
     video = None
-    if args.video:
+    if args.video is not None:
         from .render.video import LiveVideo, check_video_path
         from .results import check_output_file
 
@@ -165,7 +165,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     check_memory(cfg)
     with OutputLock(out):
         check_output_dir(out, args.overwrite)  # again: another run may have filled it meanwhile
-        if args.video:
+        if args.video is not None:
             video = LiveVideo(cfg, args.video, fps=args.fps, every=args.every,
                               width=args.width, height=args.height)
         progress = Progress(f"{cfg.backend} N={cfg.n}", enabled=None if not args.quiet else False)
@@ -224,9 +224,11 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 def cmd_figure2(args: argparse.Namespace) -> int:
     from .render.figures import figure2
-    from .results import check_output_file
+    from .results import OutputError, check_output_file
 
     prefix = str(args.out)
+    if not prefix.strip():
+        raise OutputError("--out is empty; give a path")
     for ext in (".png", ".pdf"):
         name = prefix[: -len(ext)] if prefix.endswith((".png", ".pdf")) else prefix
         check_output_file(name + ext, overwrite=True, what="--out")

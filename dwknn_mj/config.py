@@ -144,7 +144,7 @@ class RunConfig:
         if robot is not None and robot != dataclasses.asdict(RobotParams()):
             raise ConfigError("section 'robot' differs from the foot-bot constants (SPEC section 1)")
         cfg = cls()
-        apply_overrides(cfg, flatten(data))
+        apply_overrides(cfg, flatten(data), parse_text=False)
         return cfg
 
 
@@ -348,10 +348,15 @@ def set_controller(cfg: RunConfig, name: str) -> None:
     cfg.controller.name = name.strip()
 
 
-def apply_overrides(cfg: RunConfig, overrides: dict[str, Any]) -> RunConfig:
+def apply_overrides(cfg: RunConfig, overrides: dict[str, Any], parse_text: bool = True
+                    ) -> RunConfig:
     """Set ``name -> value`` pairs on ``cfg`` in place; unknown names suggest the closest,
     and two names for one parameter (``k`` and ``K``) in one set of overrides are refused.
-    The controller's name is applied first, so that its parameters are known."""
+    The controller's name is applied first, so that its parameters are known.
+
+    ``parse_text``: a string may be read as a number, boolean or JSON list (``--set``
+    values); TOML and JSON values arrive typed and are taken as they are (``n = "10"`` in
+    a TOML file is a string, not a number)."""
     overrides = dict(overrides)
     names = [key for key in _CONTROLLER_NAME_KEYS if key in overrides]
     if len(names) > 1:
@@ -383,7 +388,7 @@ def apply_overrides(cfg: RunConfig, overrides: dict[str, Any]) -> RunConfig:
             raise ConfigError(f"parameters '{seen[key]}' and '{name}' set the same parameter; "
                               "give only one")
         seen[key] = name
-        setattr(owner, attr, _coerce(name, owner, attr, value))
+        setattr(owner, attr, _coerce(name, owner, attr, value, parse_text))
     return cfg
 
 
@@ -533,7 +538,7 @@ def make_config(toml: str | Path | None = None, overrides: dict[str, Any] | None
     """Defaults, then a TOML file, then ``overrides``, then keyword arguments; validated."""
     cfg = RunConfig()
     if toml is not None:
-        apply_overrides(cfg, load_toml(toml))
+        apply_overrides(cfg, load_toml(toml), parse_text=False)
     if overrides:
         apply_overrides(cfg, overrides)
     if kwargs:

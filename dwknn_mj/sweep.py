@@ -145,7 +145,7 @@ def expand(base: dict[str, Any], grid: dict[str, list]) -> list[dict[str, Any]]:
         overrides = {**base, **point}
         where = ", ".join(f"{a} = {v!r}" for a, v in point.items())
         try:
-            cfg = validate(apply_overrides(RunConfig(), overrides))
+            cfg = validate(apply_overrides(RunConfig(), overrides, parse_text=False))
             key = json_bytes({"seed": cfg.seed, "n": cfg.n, "arena": cfg.to_dict()["arena"]})
             if key not in placed:
                 initial_poses(cfg)
@@ -177,7 +177,7 @@ def run_one(run_dir: str, overrides: dict[str, Any]) -> tuple[str, str, float]:
     from .results import write_failure, write_run
     from .simulation import simulate
 
-    cfg = validate(apply_overrides(RunConfig(), overrides))
+    cfg = validate(apply_overrides(RunConfig(), overrides, parse_text=False))
     t0 = time.perf_counter()
     try:
         run = simulate(cfg)

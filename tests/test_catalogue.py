@@ -667,6 +667,9 @@ def test_runs_that_would_not_fit_in_memory_are_refused(tmp_path, argv, needle):
     (["sweep"], "required"),
     (["bench", "--sizes"], "expected at least one argument"),
     (["compare", "x", "--what", "colour"], "invalid choice: 'colour'"),
+    (["render", "x", "--out", "v.mp4", "--fps", "inf"], "--fps: 'inf' is not allowed"),
+    (["run", "--video", "v.mp4", "--fps", "nan"], "--fps: 'nan' is not allowed"),
+    (["run", "--video", "v.mp4", "--fps", "0"], "--fps: '0' is not allowed"),
 ])
 def test_argument_errors_are_one_line(tmp_path, argv, needle):
     check_case(tmp_path, argv, 2, needle)

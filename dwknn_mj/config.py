@@ -536,11 +536,27 @@ def validate(cfg: RunConfig) -> RunConfig:
 def make_config(toml: str | Path | None = None, overrides: dict[str, Any] | None = None,
                 **kwargs: Any) -> RunConfig:
     """Defaults, then a TOML file, then ``overrides``, then keyword arguments; validated."""
-    cfg = RunConfig()
-    if toml is not None:
-        apply_overrides(cfg, load_toml(toml), parse_text=False)
-    if overrides:
-        apply_overrides(cfg, overrides)
-    if kwargs:
-        apply_overrides(cfg, kwargs)
-    return validate(cfg)
+    sources = [load_toml(toml) if toml is not None else {}, overrides or {}, kwargs]
+    return validate(apply_sources(RunConfig(), sources, parse_text=[False, True, True]))
+
+
+def apply_sources(cfg: RunConfig, sources: list[dict[str, Any]],
+                  parse_text: list[bool] | None = None) -> RunConfig:
+    """Apply override dicts in order of precedence (later wins). The controller is chosen
+    first, by the last source that names one, so every source's controller parameters
+    are read as that controller's. ``parse_text[i]``: whether source i's strings may be
+    read as numbers, booleans or lists (``--set``: yes; TOML: no, its values are typed)."""
+    parse_text = parse_text or [True] * len(sources)
+    names = []
+    for source in sources:
+        mine = [k for k in _CONTROLLER_NAME_KEYS if k in source]
+        if len(mine) > 1:
+            raise ConfigError(f"parameters '{mine[0]}' and '{mine[1]}' both choose the controller; "
+                              "give only one")
+        names += [source[k] for k in mine]
+    if names:
+        set_controller(cfg, names[-1])
+    for source, text in zip(sources, parse_text, strict=True):
+        apply_overrides(cfg, {k: v for k, v in source.items() if k not in _CONTROLLER_NAME_KEYS},
+                        parse_text=text)
+    return cfg

@@ -393,7 +393,7 @@ def test_set_refuses_bad_obstacles(tmp_path, value, needle):
     ("[0,1,2]", "'region'"), ("[1,0,0,1]", "'region'"), ("[0,1,0,1,2]", "'region'"),
     ('[0,1,"a",2]', "element [2] = 'a'"), ("[0,1,0,NaN]", "element [3] = nan"),
     ("[-9,1,0,1]", "within +-5.0"), ("[0,0.1,0,0.1]", "robots fit in the placement region"),
-    ("[0,0.05,0,0.05]", "no room for a robot"),
+    ("[4.9,5,0,1]", "no room for a robot"),
     ("[[0,1,0,1]]", "element [0] = [0, 1, 0, 1] is not a finite number"),
 ])
 def test_set_refuses_bad_regions(tmp_path, value, needle):

@@ -114,3 +114,66 @@ def test_model_command_writes_loadable_mjcf(tmp_path):
     m = mujoco.MjModel.from_xml_path(str(out))
     assert m.nu == 18
     assert main(["model", "-n", "9", "--out", str(out)]) == 2  # exists, no --overwrite
+
+
+def test_standard_json_only_and_undefined_is_null():
+    from dwknn_mj.results import json_bytes
+
+    text = json_bytes({"a": float("nan"), "b": [1.0, float("inf")], "c": np.float32(2.5),
+                       "d": np.int64(3), "e": np.bool_(True)}).decode()
+    assert json.loads(text) == {"a": None, "b": [1.0, None], "c": 2.5, "d": 3, "e": True}
+    assert "NaN" not in text and "Infinity" not in text
+
+
+def test_memory_estimate_worked_by_hand(monkeypatch):
+    from dwknn_mj import results
+    from dwknn_mj.config import make_config
+
+    cfg = make_config(n=10, k=3, steps=999)
+    # pose 3 x 8 + ground speed 8 + links 3 x 4 + density 8 + speed 8 = 60 bytes per robot-step
+    assert results.recorded_bytes_per_robot_step(cfg) == 60
+    # held twice (arrays and the .npz being built): 2 x 1000 steps x 10 robots x 60 B + base
+    assert results.check_memory(cfg) == 2 * 1000 * 10 * 60 + results.BASE_BYTES
+    # At most 90 % of what is available is used: leave room for the base and 1.2 MB of arrays,
+    # 1000 rows of 2 x 10 robots x 60 B, so at most 999 steps (steps + 1 rows).
+    avail = int((results.BASE_BYTES + 1_200_000) / 0.9) + 1
+    monkeypatch.setattr(results, "available_memory", lambda: avail)
+    with pytest.raises(results.OutputError, match="use --steps 999 or fewer"):
+        results.check_memory(make_config(n=10, k=3, steps=10_000))
+    results.check_memory(make_config(n=10, k=3, steps=999))  # fits exactly
+
+
+def test_an_interrupt_during_the_final_write_keeps_the_old_folder(tmp_path, monkeypatch):
+    from dwknn_mj import interrupts, results
+    from dwknn_mj.config import make_config
+    from dwknn_mj.simulation import simulate
+
+    run = simulate(make_config(n=5, k=2, steps=3))
+    out = tmp_path / "r"
+    out.mkdir()
+    (out / "old.txt").write_text("previous results")
+    real = results._write_bytes
+    calls = []
+
+    def interrupted_after_two(folder, name, data):
+        calls.append(name)
+        if len(calls) == 3:
+            raise interrupts.Interrupted()
+        real(folder, name, data)
+
+    monkeypatch.setattr(results, "_write_bytes", interrupted_after_two)
+    with pytest.raises(KeyboardInterrupt):
+        results.write_run(run, out)
+    assert [p.name for p in tmp_path.iterdir()] == ["r"]  # no staging folder left
+    assert (out / "old.txt").read_text() == "previous results"
+
+
+def test_a_lock_is_exclusive_and_released(tmp_path):
+    from dwknn_mj.results import OutputError, OutputLock
+
+    target = tmp_path / "a" / "b" / "r"
+    with OutputLock(target) as lock:
+        assert lock.path.is_file() and json.loads(lock.path.read_text())["pid"] == os.getpid()
+        with pytest.raises(OutputError, match=f"is being written by pid {os.getpid()}"):
+            OutputLock(target).acquire()
+    assert not (tmp_path / "a").exists()  # parents it made and that stayed empty are gone

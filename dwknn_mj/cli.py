@@ -241,12 +241,18 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                      quiet=args.quiet)
 
 
-def cmd_plot(args: argparse.Namespace) -> int:
-    from .analysis import plot_sweep
+def _check_report_dir(out: str | None) -> None:
+    """A folder of figures and tables (files in it are replaced): it must be writable."""
     from .results import check_output_dir
 
-    if args.out is not None:
-        check_output_dir(args.out, overwrite=True, must_be_empty=False)
+    if out is not None:
+        check_output_dir(out, overwrite=True, must_be_empty=False)
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from .analysis import plot_sweep
+
+    _check_report_dir(args.out)
     for p in plot_sweep(args.sweep_dir, args.out, reference=args.reference, at=args.at):
         print(f"wrote {p}")
     return 0
@@ -254,10 +260,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 def cmd_validate(args: argparse.Namespace) -> int:
     from .analysis import validate_sweep
-    from .results import check_output_dir
 
-    if args.out is not None:
-        check_output_dir(args.out, overwrite=True, must_be_empty=False)
+    _check_report_dir(args.out)
     for p in validate_sweep(args.sweep_dir, args.reference, at=args.at, out=args.out):
         print(f"wrote {p}")
     return 0
@@ -265,10 +269,8 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     from .analysis import compare
-    from .results import check_output_dir
 
-    if args.out is not None:
-        check_output_dir(args.out, overwrite=True, must_be_empty=False)
+    _check_report_dir(args.out)
 
     def warn(line: str) -> None:
         print(f"dwknn compare: warning: {line}", file=sys.stderr)

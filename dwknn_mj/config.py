@@ -226,16 +226,18 @@ def _type_name(typ: Any, plural: bool = False) -> str:
             str: "a string"}.get(typ, getattr(typ, "__name__", str(typ)))
 
 
-def _as_type(typ: Any, value: Any, parse_text: bool) -> Any:
+def _as_type(typ: Any, value: Any, parse_text: bool, finite: bool = False) -> Any:
     """``value`` as an instance of the annotated ``typ``, or :class:`_Unreadable`.
 
-    Booleans are not numbers, numbers must be finite, lists are checked element by
-    element; ``parse_text`` lets a string (from ``--set``) be read as the type."""
+    Booleans are not numbers, lists are checked element by element and their numbers
+    must be finite; ``parse_text`` lets a string (from ``--set``) be read as the type. A
+    non-finite scalar (``finite=False``) is left to :func:`validate`, whose range checks
+    name what is allowed; :func:`check_finite` refuses any that no range check caught."""
     origin = typing.get_origin(typ)
     if origin is typing.Union or origin is types.UnionType:
         for option in typing.get_args(typ):
             try:
-                return _as_type(option, value, parse_text)
+                return _as_type(option, value, parse_text, finite)
             except _Unreadable:
                 continue
         raise _Unreadable("")
@@ -259,7 +261,7 @@ def _as_type(typ: Any, value: Any, parse_text: bool) -> Any:
         out = []
         for i, v in enumerate(value):
             try:
-                out.append(_as_type(item, v, False))
+                out.append(_as_type(item, v, False, finite=True))
             except _Unreadable as exc:
                 if exc.where or exc.bad is not None:
                     raise _Unreadable(exc.why, (i, *exc.where), exc.bad, exc.expected) from None
@@ -300,7 +302,7 @@ def _as_type(typ: Any, value: Any, parse_text: bool) -> Any:
                 raise _Unreadable("") from None
         else:
             raise _Unreadable("")
-        if not math.isfinite(out):
+        if finite and not math.isfinite(out):
             raise _Unreadable("")
         return out
     if typ is str:
@@ -504,6 +506,15 @@ def _check_geometry(a: ArenaParams) -> None:
                f"|cy| + half_y <= {hh})")
 
 
+def check_finite(cfg: RunConfig) -> None:
+    """Every number of the configuration is finite (config.json never holds NaN or inf)."""
+    for name, (owner, attr) in _field_index(cfg).items():
+        value = getattr(owner, attr)
+        if "." in name and isinstance(value, float) and not math.isfinite(value):
+            raise ConfigError(f"parameter '{name}' = {value!r} is not allowed; allowed: a finite "
+                              "number")
+
+
 def validate(cfg: RunConfig) -> RunConfig:
     """Check every parameter; raise :class:`ConfigError` naming the first bad one."""
     check_types(cfg)
@@ -546,6 +557,7 @@ def validate(cfg: RunConfig) -> RunConfig:
            d.torque_limit, "a torque in (0, 10] N m")
     _check(_number(d.payload_mass) and 0 <= d.payload_mass <= 20.0, "payload_mass",
            d.payload_mass, "a mass in [0, 20] kg")
+    check_finite(cfg)
     return cfg
 
 

@@ -281,7 +281,8 @@ def run_sweep(grid_file: str | Path, out: str | Path, workers: int | None = None
     base, grid = load_grid(grid_file)
     runs = expand(base, grid)
     out = check_output_dir(out, overwrite=True, what="--out", must_be_empty=False)
-    if out.is_dir() and any(out.iterdir()):
+    grid_path = Path(os.path.abspath(grid_file))
+    if out.is_dir() and any(Path(os.path.abspath(q)) != grid_path for q in out.iterdir()):
         old = read_manifest(out) if (out / MANIFEST).exists() else None
         if old is None:
             raise OutputError(f"--out '{out}' is not empty and holds no sweep; use an empty or new "

@@ -1,6 +1,6 @@
 """Run configuration as plain dataclasses: Table I, the foot-bot, the arena, the run.
 
-Every number a run depends on lives here, with its SPEC default, so that a run folder's
+Every number a run depends on lives here, with its default (docs/model.md), so that a run folder's
 ``config.json`` is the whole story. ``validate`` checks every field and raises
 :class:`ConfigError`, whose message names the parameter, its value and the allowed range.
 Overrides come as ``name=value`` strings (``--set d0=0.25``) or a TOML file; names may be
@@ -31,7 +31,7 @@ class ConfigError(ValueError):
 
 @dataclass(frozen=True)
 class RobotParams:
-    """Foot-bot constants (SPEC section 1). SI units."""
+    """Foot-bot constants (docs/model.md#1-robot-the-foot-bot). SI units."""
 
     body_radius: float = 0.085036758
     body_height: float = 0.146899733
@@ -78,7 +78,7 @@ class ControllerConfig:
 
 @dataclass
 class RabParams:
-    """Range-and-bearing emulator (SPEC section 3)."""
+    """Range-and-bearing emulator (docs/model.md#3-range-and-bearing-rab)."""
 
     range: float = 1.5  # Dr, m, strict: d < range
     noise_std: float = 0.01  # m
@@ -89,7 +89,8 @@ class RabParams:
 
 @dataclass
 class ArenaParams:
-    """The arena (SPEC section 2): a free area centred on the origin, closed by walls."""
+    """The arena: a free area centred on the origin, closed by walls
+    (docs/model.md#2-arena-and-initial-state)."""
 
     width: float = 10.0  # m, along x
     height: float = 6.0  # m, along y
@@ -146,7 +147,8 @@ class RunConfig:
         data = dict(data)
         robot = data.pop("robot", None)
         if robot is not None and robot != dataclasses.asdict(RobotParams()):
-            raise ConfigError("section 'robot' differs from the foot-bot constants (SPEC section 1)")
+            raise ConfigError("section 'robot' differs from the foot-bot constants "
+                              "(docs/model.md#1-robot-the-foot-bot)")
         cfg = cls()
         apply_overrides(cfg, flatten(data), parse_text=False)
         return cfg
@@ -376,7 +378,8 @@ def apply_overrides(cfg: RunConfig, overrides: dict[str, Any], parse_text: bool 
         if name not in index:
             if name.startswith("robot.") or name in {f.name for f in dataclasses.fields(RobotParams)}:
                 raise ConfigError(
-                    f"parameter '{name}' is a foot-bot constant (SPEC section 1) and cannot be set"
+                    f"parameter '{name}' is a foot-bot constant "
+                    "(docs/model.md#1-robot-the-foot-bot) and cannot be set"
                 )
             if name in _SECTIONS or name in ("run", "robot"):
                 raise ConfigError(f"'{name}' is a section, not a parameter; write [{name}] and "

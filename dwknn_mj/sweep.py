@@ -273,7 +273,7 @@ def run_sweep(grid_file: str | Path, out: str | Path, workers: int | None = None
               scheduler: str | None = None, quiet: bool = False) -> int:
     """Run (or resume) the grid in ``grid_file`` into ``out``; 0 when every run completed,
     3 when some failed, 130 when interrupted."""
-    from .cli import Progress
+    from .progress import Progress
 
     if workers is not None and (isinstance(workers, bool) or workers < 1 or workers > 1024):
         raise ConfigError(f"parameter 'workers' = {workers} is not allowed; allowed: an integer "
@@ -321,7 +321,7 @@ def _run_locked(runs, grid, base, grid_file, out: Path, workers, scheduler, clie
     done0 = len(runs) - len(todo)
     if not quiet:
         print(f"sweep: {len(runs)} runs, {done0} already done, {len(todo)} to run", flush=True)
-    progress = progress_cls("sweep", enabled=None if not quiet else False)
+    progress = progress_cls("sweep", enabled=None if not quiet else False, unit="runs")
     failed = sum(1 for s in state.values() if s == "failed")
     if not todo:
         return _finish(out, runs, failed, quiet)

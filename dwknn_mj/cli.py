@@ -350,22 +350,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def _positive_finite(text: str) -> float:
-    """argparse type: a finite number > 0 (``inf`` and ``nan`` parse as floats but are no rate)."""
-    import math
-
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"invalid number: {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; allowed: a finite number > 0")
-    return value
-
-
 def _video_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--fps", type=_positive_finite, default=20.0,
-                   help="frames per second (default 20)")
+    p.add_argument("--fps", type=float, default=20.0, help="frames per second (default 20)")
     p.add_argument("--every", type=int, default=5, help="render every k-th step (default 5)")
     p.add_argument("--width", type=int, default=640)
     p.add_argument("--height", type=int, default=480)

@@ -295,6 +295,8 @@ def _as_type(typ: Any, value: Any, parse_text: bool, finite: bool = False) -> An
     if typ is float:
         if isinstance(value, (bool, np.bool_)):
             raise _Unreadable("a boolean is not a number")
+        if isinstance(value, (int, np.integer)) and finite:
+            return int(value)  # a list element keeps the integer it was written as
         if isinstance(value, (int, float, np.integer, np.floating)):
             out = float(value)
         elif parse_text and isinstance(value, str):

@@ -42,7 +42,15 @@ from pathlib import Path
 from typing import Any
 
 from . import interrupts
-from .config import ConfigError, RunConfig, _field_index, apply_overrides, load_toml, validate
+from .config import (
+    _CONTROLLER_NAME_KEYS,
+    ConfigError,
+    RunConfig,
+    _field_index,
+    apply_overrides,
+    load_toml,
+    validate,
+)
 from .results import (
     DamagedFile,
     OutputError,
@@ -102,16 +110,17 @@ def load_grid(path: str | Path) -> tuple[dict[str, Any], dict[str, list]]:
             raise ConfigError(f"grid file '{path}': '{name}' is an empty list")
     if not grid:
         raise ConfigError(f"grid file '{path}' has no [grid] table")
-    owners: dict[tuple[str, str], str] = {}
+    # Two names for one parameter in one table are refused; [grid] overrides [base].
     for where, names in (("[base]", base), ("[grid]", grid)):
+        owners: dict[tuple[str, str], str] = {}
         for name in names:
             t = _target(name)
             if t is None:
                 continue  # unknown: apply_overrides names it, with a suggestion
             if t in owners:
-                raise ConfigError(f"grid file '{path}': {owners[t]} and {where} '{name}' set the "
+                raise ConfigError(f"grid file '{path}': {where} '{owners[t]}' and '{name}' set the "
                                   "same parameter; give it once")
-            owners[t] = f"{where} '{name}'"
+            owners[t] = name
     return base, grid
 
 
@@ -142,7 +151,11 @@ def expand(base: dict[str, Any], grid: dict[str, list]) -> list[dict[str, Any]]:
     placed: set[bytes] = set()
     for values in itertools.product(*(grid[a] for a in axes)):
         point = dict(zip(axes, values, strict=True))
-        overrides = {**base, **point}
+        # [grid] overrides [base], whichever name each gives the parameter.
+        chosen = {_target(k) for k in point} - {None}
+        names_controller = any(k in _CONTROLLER_NAME_KEYS for k in point)
+        overrides = {**{k: v for k, v in base.items() if _target(k) not in chosen
+                        and not (names_controller and k in _CONTROLLER_NAME_KEYS)}, **point}
         where = ", ".join(f"{a} = {v!r}" for a, v in point.items())
         try:
             cfg = validate(apply_overrides(RunConfig(), overrides, parse_text=False))

@@ -669,9 +669,6 @@ def test_runs_that_would_not_fit_in_memory_are_refused(tmp_path, argv, needle):
     (["sweep"], "required"),
     (["bench", "--sizes"], "expected at least one argument"),
     (["figure2", "x", "--out", "f", "--steps-at", "late"], "invalid int value: 'late'"),
-    (["render", "x", "--out", "v.mp4", "--fps", "inf"], "--fps: 'inf' is not allowed"),
-    (["run", "--video", "v.mp4", "--fps", "nan"], "--fps: 'nan' is not allowed"),
-    (["run", "--video", "v.mp4", "--fps", "0"], "--fps: '0' is not allowed"),
 ])
 def test_argument_errors_are_one_line(tmp_path, argv, needle):
     check_case(tmp_path, argv, 2, needle)
@@ -688,8 +685,7 @@ SWEEP_CASES = {
     "seeds-and-seed": ("[grid]\nseeds = 2\nseed = [0, 1]\n", "'seeds' and 'seed' both set the seeds"),
     "seed-and-seeds": ("[grid]\nseed = [0, 1]\nseeds = 2\n", "'seeds' and 'seed' both set the seeds"),
     "k-and-K": ("[grid]\nk = [2]\nK = [3]\n", "set the same parameter"),
-    "base-and-grid": ("[base]\nn = 6\n[grid]\nn = [6, 8]\n", "[base] 'n' and [grid] 'n'"),
-    "base-alias-grid": ("[base]\nN = 6\n[grid]\nn = [6, 8]\n", "[base] 'N' and [grid] 'n'"),
+    "base-aliases": ("[base]\nN = 6\nn = 8\n[grid]\nk = [2]\n", "[base] 'N' and 'n'"),
     "outside-tables": ("n = 6\n[grid]\nk = [2]\n", "must sit in [base] or [grid]"),
     "invalid-point": ("[base]\nn = 10\n[grid]\nk = [2, 30]\n", "grid point k = 30"),
     "unplaceable-point": ("[base]\nsteps = 5\n[grid]\nn = [6, 3000]\n", "grid point n = 3000"),

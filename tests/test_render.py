@@ -332,9 +332,9 @@ def test_a_run_that_fails_leaves_no_partial_live_video(tmp_path, monkeypatch):
         return real(self, action)
 
     monkeypatch.setattr(simulation.Simulation, "advance", boom)
-    with pytest.raises(RuntimeError, match="disk on fire"):
-        main(["run", "-n", "4", "-k", "2", "--steps", "3", "--out", str(tmp_path / "r"),
-              "--video", str(tmp_path / "v.mp4"), "--every", "1", "--quiet"])
+    # main reports an unexpected error in one line (exit 1) instead of raising it
+    assert main(["run", "-n", "4", "-k", "2", "--steps", "3", "--out", str(tmp_path / "r"),
+                 "--video", str(tmp_path / "v.mp4"), "--every", "1", "--quiet"]) == 1
     assert len(calls) == 3
     assert list(tmp_path.iterdir()) == []
 

@@ -1,25 +1,37 @@
 """The ``dwknn`` command: model | run | view | render | figure2 | sweep | plot | validate | compare |
 export | bench.
 
-Bad input (an unknown option, a parameter out of range, an output folder in the way)
-prints one message naming the problem and exits with code 2 before anything is written.
+Bad input (an unknown option, a parameter out of range, an output path that cannot be
+written, a file that cannot be read) prints one line naming the problem and exits with
+code 2 before anything is written; Ctrl-C or SIGTERM exits 130 with one line, a physics
+failure mid-run 3. No failure prints a traceback (``DWKNN_TRACEBACK=1`` shows one for an
+internal error).
 """
 
 from __future__ import annotations
 
-import argparse
-import hashlib
-import json
-import math
-import signal
 import sys
-import time
-from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
+from . import interrupts
 
-from .config import (
+if __name__ == "__main__" or Path(sys.argv[0]).name == "dwknn":
+    # As early as possible: a SIGTERM or Ctrl-C during the imports below is honoured
+    # when main() starts, with one line and exit 130.
+    interrupts.install(defer=True)
+
+import argparse  # noqa: E402
+import hashlib  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import os  # noqa: E402
+import signal  # noqa: E402
+import time  # noqa: E402
+from collections.abc import Sequence  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from .config import (  # noqa: E402
     BACKENDS,
     ConfigError,
     RunConfig,
@@ -28,11 +40,12 @@ from .config import (
     parse_set,
     validate,
 )
-from .progress import Progress
-from .reference import REFERENCES
+from .progress import Progress  # noqa: E402
+from .reference import REFERENCES  # noqa: E402
 
 EXIT_BAD_INPUT = 2
 EXIT_PHYSICS = 3
+EXIT_INTERNAL = 1
 
 
 def _config_args(p: argparse.ArgumentParser, backend_default: str | None = None) -> None:
@@ -50,12 +63,12 @@ def _config_args(p: argparse.ArgumentParser, backend_default: str | None = None)
 
 def config_from_args(args: argparse.Namespace) -> RunConfig:
     """Defaults < TOML < --set < explicit flags; validated."""
-    toml = load_toml(args.config) if getattr(args, "config", None) else {}
+    toml = load_toml(args.config) if getattr(args, "config", None) is not None else {}
     flags = {k: getattr(args, k, None)
              for k in ("controller", "n", "k", "steps", "seed", "backend", "record_every")}
     flags = {k: v for k, v in flags.items() if v is not None}
     sets = parse_set(getattr(args, "set", []) or [])
-    return validate(apply_sources(RunConfig(), [toml, sets, flags]))
+    return validate(apply_sources(RunConfig(), [toml, sets, flags], parse_text=[False, True, True]))
 
 
 PAPER_DENSITY = 150 / 60.0  # robots per m^2: the paper's largest swarm in its 10 m x 6 m arena
@@ -117,22 +130,22 @@ def scale_arena(cfg: RunConfig, density: float) -> RunConfig:
 
 # -- commands ------------------------------------------------------------------------------
 def cmd_model(args: argparse.Namespace) -> int:
+    from .results import check_output_file, write_file_atomic
     from .simulation import initial_poses
-    from .world import write_mjcf
+    from .world import model_xml
 
+    out = check_output_file(args.out, args.overwrite, "--out", suffixes=(".xml",))
     # As config_from_args, for the options that shape the world.
-    toml = load_toml(args.config) if args.config else {}
+    toml = load_toml(args.config) if args.config is not None else {}
     flags = {k: v for k, v in (("n", args.n), ("seed", args.seed)) if v is not None}
-    cfg = apply_sources(RunConfig(), [toml, parse_set(args.set or []), flags])
+    cfg = apply_sources(RunConfig(), [toml, parse_set(args.set or []), flags],
+                        parse_text=[False, True, True])
     if hasattr(cfg.controller.params, "k"):  # K does not shape the world; keep it valid
         cfg.controller.params.k = max(1, min(cfg.controller.params.k, cfg.n - 1))
     validate(cfg)
-    out = Path(args.out)
-    if out.is_dir():
-        raise ConfigError(f"--out '{out}' is a directory; allowed: a file name (FILE.xml)")
-    if out.exists() and not args.overwrite:
-        raise ConfigError(f"--out '{out}' exists; pass --overwrite to replace it")
-    write_mjcf(cfg, initial_poses(cfg), out)
+    xml = model_xml(cfg, initial_poses(cfg))
+    with interrupts.deferred():
+        write_file_atomic(out, xml.encode())
     print(f"wrote {out} ({cfg.n} foot-bots, seed {cfg.seed})")
     return 0
 
@@ -183,41 +196,143 @@ def _summary(run, out: Path, wall: float) -> str:
     return "\n".join(lines)
 
 
-class _Terminated(BaseException):
-    """Raised at a step boundary after SIGTERM (a BaseException, like KeyboardInterrupt)."""
-
-
-class _StopOnSigterm:
-    """Turn SIGTERM into a request to stop, honoured between control steps.
-
-    Raising from the signal handler itself would interrupt whatever runs at that moment;
-    numba's type inference swallows exceptions raised inside it, so a SIGTERM during
-    the first compile was lost and the run went on. Setting a flag is always safe.
-    """
-
-    def __init__(self) -> None:
-        self.requested = False
-        self._old = None
-
-    def __enter__(self) -> _StopOnSigterm:
-        self._old = signal.signal(signal.SIGTERM, self._handle)
-        return self
-
-    def __exit__(self, *exc) -> None:
-        # signal.signal returns None for a handler not set from Python; None cannot be restored.
-        signal.signal(signal.SIGTERM, signal.SIG_DFL if self._old is None else self._old)
-
-    def _handle(self, signum, frame) -> None:  # noqa: ARG002
-        self.requested = True
-
-    def check(self) -> None:
-        if self.requested:
-            raise _Terminated()
-
-
 def cmd_run(args: argparse.Namespace) -> int:
-    with _StopOnSigterm() as stop:  # held until the results are on disk
-        return _run(args, stop)
+    from . import checkpoint as ckp
+    from .backends import PhysicsError
+    from .control import ControllerError
+    from .metrics import MetricError
+    from .results import (
+        OutputError,
+        OutputLock,
+        check_memory,
+        check_output_dir,
+        run_status,
+        write_failure,
+        write_run,
+    )
+
+    video = None
+    if args.resume is not None:
+        extras = _resume_extras(args)
+        if extras:
+            raise ConfigError(f"--resume takes nothing else: the run goes on as it was started "
+                              f"(drop {', '.join(extras)})")
+        out = check_output_dir(args.resume, overwrite=True, what="--resume", must_be_empty=False)
+        status = run_status(out)
+        if status == "complete":
+            raise OutputError(f"--resume '{out}': that run is complete; nothing to resume")
+        if status == "failed":
+            raise OutputError(f"--resume '{out}': that run failed (see {out}/status.json); "
+                              "nothing to resume")
+        if ckp.unfinished(out) is None:
+            raise OutputError(f"--resume '{out}': no unfinished run there to resume "
+                              "(no checkpoint)")
+    else:
+        cfg = config_from_args(args)
+        if args.density is not None:
+            scale_arena(cfg, args.density)
+            if not args.quiet:
+                print(f"dwknn run: arena scaled to {cfg.arena.width:g} m x {cfg.arena.height:g} m "
+                      f"for N = {cfg.n} at {args.density:g} robots per m^2 (--density)", flush=True)
+        out = check_output_dir(args.out if args.out is not None else default_out(cfg),
+                               args.overwrite)
+        every = ckp.parse_interval(args.checkpoint_every)
+        if args.video is not None:
+            from .render.video import check_video_path
+            from .results import check_output_file
+
+            check_output_file(args.video, args.overwrite, "--video")
+            check_video_path(args.video, args.overwrite)
+        check_memory(cfg)
+    with OutputLock(out):
+        if args.resume is not None:
+            sim, obs, ck, meta = ckp.resume(out)
+            cfg = sim.cfg
+            try:  # as the first session would have: its own --overwrite, or an empty folder
+                check_output_dir(out, bool(meta.get("options", {}).get("overwrite")))
+            except BaseException:
+                sim.close()
+                raise
+            if meta.get("options", {}).get("video") and not args.quiet:
+                print(f"dwknn run: resuming at step {meta['step']}; the live video is not "
+                      "continued (dwknn render makes one from the finished run)", file=sys.stderr)
+        else:
+            check_output_dir(out, args.overwrite)  # again: another run may have filled it
+            left = ckp.unfinished(out)
+            if left is not None and not args.overwrite:
+                at = f" (step {left['step']} of {left['steps']})" if left["step"] is not None else ""
+                raise OutputError(f"--out '{out}' has an unfinished run{at}: continue it with "
+                                  f"'dwknn run --resume {out}', or pass --overwrite to start over")
+            if args.video is not None:
+                from .render.video import LiveVideo
+
+                video = LiveVideo(cfg, args.video, fps=args.fps, every=args.every,
+                                  width=args.width, height=args.height)
+            try:
+                sim, obs, ck = ckp.start(cfg, out, every,
+                                         options={"checkpoint_every": str(every),
+                                                  "video": args.video is not None,
+                                                  "overwrite": bool(args.overwrite)})
+            except BaseException:
+                if video:
+                    video.abort()
+                raise
+        progress = Progress(f"{cfg.backend} N={cfg.n}", enabled=None if not args.quiet else False)
+
+        def tick(done: int, total: int) -> None:
+            interrupts.check()
+            progress(done, total)
+
+        t0 = time.perf_counter()
+        try:
+            # Signals are recorded and honoured between control steps (and between the files
+            # of the final write): raising inside numba's compiler would be swallowed. An
+            # interrupt honoured between steps leaves a last checkpoint (drive saves it).
+            with interrupts.deferred():
+                run = ckp.drive(sim, obs, ck, progress=tick,
+                                on_step=video.on_step if video else None)
+                wall = ck.wall() if ck is not None else time.perf_counter() - t0
+                extra: dict = {"wall_time_s": wall}
+                if ck is not None:
+                    extra["checkpoints"] = {"every": str(ck.every), "written": ck.count,
+                                            "seconds": ck.seconds_spent,
+                                            "resumed_at_steps": ck.resumed_at}
+                write_run(run, out, extra=extra)
+                ckp.discard(out)
+                if video:
+                    video.close()
+        except (PhysicsError, ControllerError, MetricError) as exc:
+            if video:
+                video.abort()
+            what = ("physics failure" if isinstance(exc, PhysicsError) else "controller failure"
+                    if isinstance(exc, ControllerError) else "metric failure")
+            write_failure(cfg, out, "failed", f"{what}: {exc}")
+            ckp.discard(out)  # the same state would fail the same way: nothing to resume
+            print(f"dwknn run: {what}: {exc}; recorded in {out}/status.json", file=sys.stderr)
+            return EXIT_PHYSICS
+        except BaseException as exc:
+            if video:
+                video.abort()
+            if interrupts.is_interrupt(exc):
+                left = ckp.unfinished(out)
+                nl = "\n" if progress.enabled else ""
+                if left is not None and left["step"] is not None:
+                    print(f"{nl}dwknn run: interrupted ({_signal_name(exc)}) at step "
+                          f"{left['step']} of {left['steps']}; continue with "
+                          f"'dwknn run --resume {out}'", file=sys.stderr)
+                else:
+                    ckp.discard(out)
+                    print(f"{nl}dwknn run: interrupted ({_signal_name(exc)}); no results "
+                          "written", file=sys.stderr)
+                return interrupts.EXIT_INTERRUPTED
+            if ckp.unfinished(out) is None:  # no checkpoint yet: nothing worth keeping
+                ckp.discard(out)
+            raise
+    if not args.quiet:
+        print(_summary(run, out, wall))
+        if video:
+            print(f"  video in {args.video}")
+    return 0
 
 
 # What a resumed run may be given besides --resume (nothing that changes what it computes).
@@ -235,136 +350,21 @@ def _resume_extras(args: argparse.Namespace) -> list[str]:
     return extras
 
 
-def _run(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
-    from . import checkpoint as ckp
-    from .backends import PhysicsError
-    from .control import ControllerError
-    from .metrics import MetricError
-    from .results import OutputError, check_output_dir, run_status, write_failure, write_run
-
-    video = None
-    if args.resume is not None:
-        extras = _resume_extras(args)
-        if extras:
-            raise ConfigError(f"--resume takes nothing else: the run goes on as it was started "
-                              f"(drop {', '.join(extras)})")
-        out = Path(args.resume)
-        status = run_status(out)
-        if status == "complete":
-            raise OutputError(f"--resume '{out}': that run is complete; nothing to resume")
-        if status == "failed":
-            raise OutputError(f"--resume '{out}': that run failed (see {out}/status.json); "
-                              "nothing to resume")
-        if ckp.unfinished(out) is None:
-            raise OutputError(f"--resume '{out}': no unfinished run there to resume "
-                              "(no checkpoint)")
-        sim, obs, ck, meta = ckp.resume(out)
-        cfg = sim.cfg
-        try:  # as the first session would have: its own --overwrite, or an empty folder
-            check_output_dir(out, bool(meta.get("options", {}).get("overwrite")))
-        except BaseException:
-            sim.close()
-            raise
-        if meta.get("options", {}).get("video") and not args.quiet:
-            print(f"dwknn run: resuming at step {meta['step']}; the live video is not "
-                  "continued (dwknn render makes one from the finished run)", file=sys.stderr)
-    else:
-        cfg = config_from_args(args)
-        if args.density is not None:
-            scale_arena(cfg, args.density)
-            if not args.quiet:
-                print(f"dwknn run: arena scaled to {cfg.arena.width:g} m x {cfg.arena.height:g} m "
-                      f"for N = {cfg.n} at {args.density:g} robots per m^2 (--density)", flush=True)
-        out = Path(args.out) if args.out else default_out(cfg)
-        every = ckp.parse_interval(args.checkpoint_every)
-        check_output_dir(out, args.overwrite)
-        left = ckp.unfinished(out)
-        if left is not None and not args.overwrite:
-            at = f" (step {left['step']} of {left['steps']})" if left["step"] is not None else ""
-            raise OutputError(f"--out '{out}' has an unfinished run{at}: continue it with "
-                              f"'dwknn run --resume {out}', or pass --overwrite to start over")
-        if args.video:
-            from .render.video import LiveVideo, check_video_path
-
-            check_video_path(args.video, args.overwrite)
-            video = LiveVideo(cfg, args.video, fps=args.fps, every=args.every,
-                              width=args.width, height=args.height)
-        try:
-            sim, obs, ck = ckp.start(cfg, out, every,
-                                     options={"checkpoint_every": str(every),
-                                              "video": bool(args.video),
-                                              "overwrite": bool(args.overwrite)})
-        except BaseException:
-            if video:
-                video.abort()
-            raise
-    progress = Progress(f"{cfg.backend} N={cfg.n}", enabled=None if not args.quiet else False)
-
-    def tick(done: int, total: int) -> None:
-        stop.check()
-        progress(done, total)
-
-    t0 = time.perf_counter()
-    try:
-        stop.check()
-        run = ckp.drive(sim, obs, ck, progress=tick, on_step=video.on_step if video else None)
-        stop.check()
-    except (PhysicsError, ControllerError, MetricError) as exc:
-        if video:
-            video.abort()
-        what = ("physics failure" if isinstance(exc, PhysicsError) else "controller failure"
-                if isinstance(exc, ControllerError) else "metric failure")
-        write_failure(cfg, out, "failed", f"{what}: {exc}")
-        ckp.discard(out)  # the same state would fail the same way: nothing to resume
-        print(f"dwknn run: {what}: {exc}; recorded in {out}/status.json", file=sys.stderr)
-        return EXIT_PHYSICS
-    except (KeyboardInterrupt, _Terminated):
-        if video:
-            video.abort()
-        left = ckp.unfinished(out)
-        if left is not None and left["step"] is not None:
-            print(f"\ndwknn run: interrupted at step {left['step']} of {left['steps']}; "
-                  f"continue with 'dwknn run --resume {out}'", file=sys.stderr)
-        else:
-            ckp.discard(out)
-            print("\ndwknn run: interrupted; no results written", file=sys.stderr)
-        return 130
-    except BaseException:  # anything else: no half-written video either
-        if video:
-            video.abort()
-        if ckp.unfinished(out) is None:  # no checkpoint yet: nothing worth keeping
-            ckp.discard(out)
-        raise
-    wall = ck.wall() if ck is not None else time.perf_counter() - t0
-    extra: dict = {"wall_time_s": wall}
-    if ck is not None:
-        extra["checkpoints"] = {"every": str(ck.every), "written": ck.count,
-                                "seconds": ck.seconds_spent, "resumed_at_steps": ck.resumed_at}
-    try:
-        write_run(run, out, extra=extra)
-    except BaseException:
-        if video:
-            video.abort()
-        raise
-    ckp.discard(out)
-    if video:
-        video.close()
-    if not args.quiet:
-        print(_summary(run, out, wall))
-        if video:
-            print(f"  video in {args.video}")
-    return 0
+def _signal_name(exc: BaseException) -> str:
+    while exc is not None and not isinstance(exc, KeyboardInterrupt):
+        exc = exc.__cause__ or exc.__context__
+    return signal.Signals(exc.signum).name if isinstance(exc, interrupts.Interrupted) else "SIGINT"
 
 
 _RUN_OPTIONS = ("config", "n", "k", "steps", "seed", "backend", "controller", "out")
 
 
 def cmd_view(args: argparse.Namespace) -> int:
-    with _StopOnSigterm() as stop:
-        return _view(args, stop)
+    with interrupts.deferred():  # honoured between steps, like a run
+        return _view(args)
 
 
-def _view(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
+def _view(args: argparse.Namespace) -> int:
     from .backends import PhysicsError
     from .control import ControllerError
     from .viewer import ViewerUnavailable, view_live, view_replay
@@ -386,12 +386,12 @@ def _view(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
                 raise ConfigError(f"{', '.join(given)}: a replay shows the saved run as it is; "
                                   "run options apply to live runs only")
             view_replay(args.run_dir, speed=args.speed, paused=args.paused,
-                        links=not args.no_links, hold=hold, stop=stop.check)
+                        links=not args.no_links, hold=hold, stop=interrupts.check)
             return 0
         cfg = config_from_args(args)
         out = Path(args.out) if args.out else None
         view_live(cfg, speed=args.speed, paused=args.paused, links=not args.no_links,
-                  rays=args.rays, hold=hold, out=out, overwrite=args.overwrite, stop=stop.check)
+                  rays=args.rays, hold=hold, out=out, overwrite=args.overwrite, stop=interrupts.check)
         return 0
     except ViewerUnavailable as exc:
         print(f"dwknn view: error: {exc}", file=sys.stderr)
@@ -401,9 +401,9 @@ def _view(args: argparse.Namespace, stop: _StopOnSigterm) -> int:
         where = f"; recorded in {args.out}/status.json" if args.out else ""
         print(f"dwknn view: {what}: {exc}{where}", file=sys.stderr)
         return EXIT_PHYSICS
-    except (KeyboardInterrupt, _Terminated):
+    except KeyboardInterrupt:
         print("\ndwknn view: interrupted; no results written", file=sys.stderr)
-        return 130
+        return interrupts.EXIT_INTERRUPTED
 
 
 def cmd_render(args: argparse.Namespace) -> int:
@@ -428,7 +428,14 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 def cmd_figure2(args: argparse.Namespace) -> int:
     from .render.figures import figure2
+    from .results import OutputError, check_output_file
 
+    prefix = str(args.out)
+    if not prefix.strip():
+        raise OutputError("--out is empty; give a path")
+    for ext in (".png", ".pdf"):
+        name = prefix[: -len(ext)] if prefix.endswith((".png", ".pdf")) else prefix
+        check_output_file(name + ext, overwrite=True, what="--out")
     paths = figure2(args.run_dirs, args.out, steps=args.steps_at, colour_by=args.colour_by,
                     overwrite=args.overwrite)
     print("wrote " + ", ".join(str(p) for p in paths))
@@ -442,9 +449,18 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                      quiet=args.quiet, checkpoint_every=args.checkpoint_every)
 
 
+def _check_report_dir(out: str | None) -> None:
+    """A folder of figures and tables (files in it are replaced): it must be writable."""
+    from .results import check_output_dir
+
+    if out is not None:
+        check_output_dir(out, overwrite=True, must_be_empty=False)
+
+
 def cmd_plot(args: argparse.Namespace) -> int:
     from .analysis import plot_sweep
 
+    _check_report_dir(args.out)
     for p in plot_sweep(args.sweep_dir, args.out, reference=args.reference, at=args.at):
         print(f"wrote {p}")
     return 0
@@ -453,6 +469,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
 def cmd_validate(args: argparse.Namespace) -> int:
     from .analysis import validate_sweep
 
+    _check_report_dir(args.out)
     for p in validate_sweep(args.sweep_dir, args.reference, at=args.at, out=args.out):
         print(f"wrote {p}")
     return 0
@@ -460,6 +477,8 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     from .analysis import compare
+
+    _check_report_dir(args.out)
 
     def warn(line: str) -> None:
         print(f"dwknn compare: warning: {line}", file=sys.stderr)
@@ -495,8 +514,8 @@ def _video_args(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="dwknn", description=__doc__.splitlines()[0])
-    sub = ap.add_subparsers(dest="command", required=True)
+    ap = _OneLineParser(prog="dwknn", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True, parser_class=_OneLineParser)
 
     p = sub.add_parser("model", help="write the generated MJCF world of N foot-bots")
     p.add_argument("--config", metavar="FILE.toml", help="TOML file of parameters (arena, dynamic)")
@@ -638,24 +657,79 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    from .render.gl import RenderUnavailable, check_gl_name, select_gl
-    from .results import OutputError
+class _OneLineParser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (the problem and where to read more)."""
 
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {' '.join(message.split())} "
+                                  f"(see {self.prog} --help)\n")
+
+
+def _report(command: str, exc: BaseException) -> int:
+    """One line for any failure; the exit code says which kind."""
+    label = f"dwknn {command}" if command else "dwknn"
+    text = " ".join(str(exc).split())
+    if interrupts.is_interrupt(exc):
+        print(f"{label}: interrupted ({_signal_name(exc)})", file=sys.stderr)
+        return interrupts.EXIT_INTERRUPTED
     try:
-        check_gl_name()  # importing mujoco with a bad MUJOCO_GL raises: say so in one line
-        if args.command == "render" or getattr(args, "video", None):
-            # MuJoCo fixes its GL backend when first imported: choose it before anything does.
-            select_gl()
-    except RenderUnavailable as exc:
-        print(f"dwknn {args.command}: error: {exc}", file=sys.stderr)
+        from .backends import PhysicsError
+        from .bench import BenchError
+        from .results import OutputError
+    except Exception:  # noqa: BLE001 - the failure may be that these cannot be imported
+        PhysicsError = BenchError = OutputError = ConfigError  # noqa: N806
+    if isinstance(exc, (ConfigError, OutputError)):
+        print(f"{label}: error: {text}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if isinstance(exc, PhysicsError):
+        print(f"{label}: physics failure: {text}", file=sys.stderr)
+        return EXIT_PHYSICS
+    if isinstance(exc, BenchError):
+        print(f"{label}: a benchmark run failed: {text}", file=sys.stderr)
+        return EXIT_PHYSICS
+    if isinstance(exc, OSError):
+        where = f" '{exc.filename}'" if exc.filename else ""
+        print(f"{label}: error:{where} {exc.strerror or text}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if isinstance(exc, MemoryError):
+        print(f"{label}: error: out of memory; use fewer --steps or robots", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if os.environ.get("DWKNN_TRACEBACK"):
+        import traceback
+
+        traceback.print_exception(exc)
+    print(f"{label}: internal error: {type(exc).__name__}: {text} (a bug: please report it; "
+          "DWKNN_TRACEBACK=1 shows where)", file=sys.stderr)
+    return EXIT_INTERNAL
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The ``dwknn`` command; returns the exit code (0, 2 bad input, 3 physics, 130 interrupt)."""
+    old = (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM))
+    interrupts.install()
+    command = ""
     try:
+        interrupts.release()  # a signal that arrived during start-up ends the command here
+        args = build_parser().parse_args(argv)
+        command = args.command
+        from .render.gl import RenderUnavailable, check_gl_name, select_gl
+
+        try:
+            check_gl_name()  # importing mujoco with a bad MUJOCO_GL raises: say so in one line
+            if args.command == "render" or getattr(args, "video", None) is not None:
+                # MuJoCo fixes its GL backend when first imported: choose it before anything does.
+                select_gl()
+        except RenderUnavailable as exc:
+            print(f"dwknn {args.command}: error: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
         return int(args.func(args) or 0)
-    except (ConfigError, OutputError, FileNotFoundError) as exc:
-        print(f"dwknn {args.command}: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    except SystemExit:
+        raise
+    except BaseException as exc:  # noqa: BLE001 - every failure ends in one line
+        return _report(command, exc)
+    finally:
+        for signum, handler in zip((signal.SIGINT, signal.SIGTERM), old, strict=True):
+            signal.signal(signum, signal.SIG_DFL if handler is None else handler)
 
 
 if __name__ == "__main__":

@@ -14,7 +14,6 @@ into the run); :func:`step_axis_label` and :func:`step_label` are the one wordin
 
 from __future__ import annotations
 
-import csv
 import json
 import warnings
 from pathlib import Path
@@ -23,8 +22,8 @@ from typing import Any
 import numpy as np
 
 from ..config import ConfigError, RunConfig, _field_index
-from ..results import run_status
-from ..sweep import MANIFEST
+from ..results import OutputError, load_run, run_status
+from ..sweep import read_manifest
 
 PAPER_STEPS = (400, 1200, 2000)  # the times of the paper's tables, in control steps
 LABELS = {"fw": "F_w", "fag": "F_ag", "amde": "AMDE [m]", "clusters": "clusters",
@@ -84,28 +83,21 @@ def controller_name(config: dict[str, Any]) -> str:
     return str(c.get("name", c.get("selection", "dwknn")))
 
 
-def _read_metrics(path: Path) -> dict[str, np.ndarray]:
-    with open(path, newline="") as f:
-        rows = list(csv.reader(f))
-    return {name: np.array([float(r[k]) for r in rows[1:]]) for k, name in enumerate(rows[0])}
-
-
 def load_sweep(sweep_dir: str | Path) -> list[dict]:
-    """Every complete run of a sweep (see the module docstring for the fields)."""
+    """Every complete run of a sweep (see the module docstring for the fields). A damaged
+    manifest or run folder is refused with one line naming the file and what is wrong
+    (:func:`dwknn_mj.sweep.read_manifest`, :func:`dwknn_mj.results.load_run`)."""
     sweep_dir = Path(sweep_dir)
-    mpath = sweep_dir / MANIFEST
-    if not mpath.is_file():
-        raise FileNotFoundError(f"'{sweep_dir}' is not a sweep folder (no {MANIFEST})")
-    manifest = json.loads(mpath.read_text())
+    manifest = read_manifest(sweep_dir)
     grid_keys = list(manifest.get("grid", {}))
     out = []
     for rid, entry in sorted(manifest["runs"].items()):
         rdir = sweep_dir / "runs" / rid
         if run_status(rdir) != "complete":
             continue
-        meta = json.loads((rdir / "config.json").read_text())
-        c = meta["config"]
-        overrides = entry.get("overrides", {})
+        run = load_run(rdir, arrays=False)
+        c = run["meta"]["config"]
+        overrides = entry.get("overrides", {}) if isinstance(entry.get("overrides"), dict) else {}
         grid = {key: overrides[key] for key in grid_keys if key in overrides}
         params = dict(grid)
         fixed = {"backend": c["backend"], "n": c["n"], "k": c.get("controller", {}).get("k"),
@@ -114,10 +106,10 @@ def load_sweep(sweep_dir: str | Path) -> list[dict]:
         for key, value in fixed.items():
             params.setdefault(key, value)
         out.append({"id": rid, "dir": rdir, "params": params, "grid": grid,
-                    "metrics": _read_metrics(rdir / "metrics.csv"), "config": c,
-                    "health": meta.get("health", {}), "wall_s": meta.get("wall_time_s")})
+                    "metrics": run["metrics"], "config": c, "health": run["meta"]["health"],
+                    "wall_s": run["info"].get("wall_time_s")})
     if not out:
-        raise FileNotFoundError(f"sweep '{sweep_dir}' has no complete runs yet")
+        raise OutputError(f"sweep '{sweep_dir}' has no complete runs yet")
     return out
 
 

@@ -619,6 +619,34 @@ def read_trajectory(path: Path, steps: int, n: int, record_every: int = 1
     return arrays
 
 
+def _without_controller(data: dict[str, Any]):
+    """The run's configuration when only its controller cannot be loaded any more (a
+    plug-in that is gone): everything else validated, the controller kept as recorded.
+    None when something else is wrong too."""
+    import dataclasses
+
+    from .config import ConfigError, ControllerConfig, RunConfig, validate
+    from .control.registry import load_controller
+
+    ctrl = data.get("controller")
+    if not isinstance(ctrl, dict) or not isinstance(ctrl.get("name"), str):
+        return None
+    try:
+        load_controller(ctrl["name"])
+        return None  # the controller loads: the problem is elsewhere
+    except ConfigError:
+        pass
+    try:
+        cfg = validate(RunConfig.from_dict({k: v for k, v in data.items() if k != "controller"}))
+    except ConfigError:
+        return None
+    recorded = {k: v for k, v in ctrl.items() if k != "name"}
+    params = dataclasses.make_dataclass(
+        "RecordedParams", [(k, Any, dataclasses.field(default=v)) for k, v in recorded.items()])()
+    object.__setattr__(cfg, "controller", ControllerConfig(name=ctrl["name"], params=params))
+    return cfg
+
+
 def load_run(path: str | Path, arrays: bool = True) -> dict[str, Any]:
     """Read a complete run folder, checked: config, status, machine facts, metrics columns
     and (``arrays=True``) every trajectory array.
@@ -648,7 +676,9 @@ def load_run(path: str | Path, arrays: bool = True) -> dict[str, Any]:
     try:
         cfg = validate(RunConfig.from_dict(meta["config"]))
     except ConfigError as exc:
-        raise DamagedFile(f"'{p / CONFIG_FILE}': {exc}") from None
+        cfg = _without_controller(meta["config"])
+        if cfg is None:
+            raise DamagedFile(f"'{p / CONFIG_FILE}': {exc}") from None
     info = read_json(p / INFO_FILE) if (p / INFO_FILE).exists() else {}
     if not isinstance(info, dict):
         raise DamagedFile(f"'{p / INFO_FILE}' is not a JSON object")

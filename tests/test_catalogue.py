@@ -233,8 +233,8 @@ DAMAGE = {  # name: (how, needle in the message)
     "metrics-empty": (_write("metrics.csv", ""), "no header line starting with 'step'"),
     "metrics-binary": (_write("metrics.csv", b"\xff\xfe\xfd"), "metrics.csv' cannot be read"),
     "metrics-ragged": (_metrics_rows(lambda ls: ls[:3] + [ls[3] + ",7"] + ls[4:]),
-                       "line 4: 7 fields, the header has 6"),
-    "metrics-words": (_metrics_rows(lambda ls: ls[:2] + ["1,a,b,c,d,e"] + ls[3:]),
+                       "line 4: 12 fields, the header has 11"),
+    "metrics-words": (_metrics_rows(lambda ls: ls[:2] + [",".join(["1"] + ["a"] * 10)] + ls[3:]),
                       "not a table of numbers"),
     "metrics-short": (_metrics_rows(lambda ls: ls[:-2]), "has 9 rows of data"),
     "metrics-steps-shuffled": (_metrics_rows(lambda ls: [ls[0], ls[2], ls[1], *ls[3:]]),
@@ -841,7 +841,14 @@ def test_an_interrupt_exits_130_with_one_line_and_writes_nothing(tmp_path, sig, 
     _, err = p.communicate(timeout=120)
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert_clean(p.returncode, lines, 130, "interrupted")
-    assert list(tmp_path.iterdir()) == []
+    left = list(tmp_path.iterdir())
+    # No results; at most the hidden checkpoint of an interrupt honoured mid-run, which
+    # the message names the way to continue (issue 11: long runs lose nothing).
+    assert not (tmp_path / "r").exists()
+    if left:
+        assert left == [tmp_path / ".r.inprogress"] and "--resume r" in lines[-1], (left, lines)
+        status = json.loads((tmp_path / ".r.inprogress" / "status.json").read_text())
+        assert status["status"] == "running"
 
 
 def _alive(pid: int) -> bool:

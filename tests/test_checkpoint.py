@@ -229,9 +229,9 @@ def test_sigkill_at_random_moments_then_resume_gives_identical_files(
     for name in ("metrics.csv", "trajectory.npz"):
         assert (out / name).read_bytes() == (ref / name).read_bytes(), name
     assert not folder.exists()  # the checkpoint goes once the results are in place
-    meta = json.loads((out / "config.json").read_text())
-    assert len(meta["checkpoints"]["resumed_at_steps"]) == 3
-    assert meta["config"]["record_every"] == record_every
+    info = json.loads((out / "run_info.json").read_text())  # machine facts, apart
+    assert len(info["checkpoints"]["resumed_at_steps"]) == 3
+    assert json.loads((out / "config.json").read_text())["config"]["record_every"] == record_every
 
 
 # -- what cannot be resumed is refused with one line, exit 2 -------------------------------------
@@ -376,8 +376,8 @@ def test_a_killed_sweep_resumes_its_unfinished_run_from_the_checkpoint(tmp_path)
     for rid in ("kinematic-n12-k3-seed0", "kinematic-n12-k3-seed1"):
         for name in ("metrics.csv", "trajectory.npz"):
             assert (out / "runs" / rid / name).read_bytes() == (ref / "runs" / rid / name).read_bytes()
-    meta = json.loads((out / "runs" / "kinematic-n12-k3-seed0" / "config.json").read_text())
-    assert meta["checkpoints"]["resumed_at_steps"][0] >= 600  # continued, not started over
+    info = json.loads((out / "runs" / "kinematic-n12-k3-seed0" / "run_info.json").read_text())
+    assert info["checkpoints"]["resumed_at_steps"][0] >= 600  # continued, not started over
     assert not [q for q in (out / "runs").iterdir() if q.name.startswith(".")]
 
 

@@ -247,10 +247,12 @@ def test_bad_params_are_refused(name, value, needle):
     assert f"'{name}'" in msg and needle in msg and "allowed" in msg
 
 
-def test_unlimited_range_spellings_and_a_misspelt_name():
-    for value in (0.0, float("inf")):
-        cfg = make_config(overrides={"controller": "gauci", "controller.sensor_range": value})
-        assert GauciController(cfg.controller.params, RobotParams(), 0.1).range == np.inf
+def test_unlimited_range_and_a_misspelt_name():
+    cfg = make_config(overrides={"controller": "gauci", "controller.sensor_range": 0.0})
+    assert GauciController(cfg.controller.params, RobotParams(), 0.1).range == np.inf
+    # inf would not survive config.json as standard JSON: 0 is the one spelling of unlimited
+    with pytest.raises(ConfigError, match="'sensor_range' = inf is not allowed"):
+        make_config(overrides={"controller": "gauci", "controller.sensor_range": float("inf")})
     with pytest.raises(ConfigError, match="did you mean 'controller.sensor_range'"):
         make_config(overrides={"controller": "gauci", "controller.sensor_rang": 1.0})
 

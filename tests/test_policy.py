@@ -82,7 +82,7 @@ def test_named_policy_moves_robots_as_commanded(tmp_path):
 def test_factory_args_and_from_callable_give_the_same_run(tmp_path):
     path = _policy_file(tmp_path)
     cfg = make_config(n=4, steps=15, seed=3, controller="policy",
-                      policy=f"{path}:make_constant", args="[0.08, 0.02]")
+                      policy=f"{path}:make_constant", args=[0.08, 0.02])
     named = simulate(cfg)
     fn = lambda obs: np.tile([0.08, 0.02], (len(obs), 1))  # noqa: E731
     direct = simulate(cfg, controller=PolicyController.from_callable(fn, cfg))

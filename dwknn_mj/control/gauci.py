@@ -60,7 +60,7 @@ class GauciController(Controller):
         p = params
         self.wheels_seen = p.v_max * np.array([p.seen_left, p.seen_right], dtype=float)
         self.wheels_unseen = p.v_max * np.array([p.unseen_left, p.unseen_right], dtype=float)
-        unlimited = p.sensor_range == 0 or math.isinf(p.sensor_range)
+        unlimited = p.sensor_range == 0
         self.range = math.inf if unlimited else float(p.sensor_range)
 
     @classmethod
@@ -73,8 +73,8 @@ class GauciController(Controller):
             require(isinstance(w, (int, float)) and math.isfinite(w) and -1.0 <= w <= 1.0,
                     name, w, "a normalised wheel speed in [-1, 1] (times v_max)")
         s = c.sensor_range
-        require(isinstance(s, (int, float)) and not math.isnan(s) and s >= 0, "sensor_range", s,
-                "a range >= 0 m from the body's edge (0 or inf: unlimited)")
+        require(isinstance(s, (int, float)) and math.isfinite(s) and s >= 0, "sensor_range", s,
+                "a finite range >= 0 m from the body's edge (0: unlimited)")
 
     def requires(self) -> Requirements:
         return Requirements(sensors=("line_of_sight",))

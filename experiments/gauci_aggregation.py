@@ -68,11 +68,12 @@ def read_run(run_dir: Path) -> dict:
     cols = {name: np.array([float(row[k]) for row in rows[1:]])
             for k, name in enumerate(rows[0])}
     if "largest_cluster" in cols and "dispersion" in cols:
-        step = cols["step"]
-        largest = cols["largest_cluster"]
+        # every SUBSAMPLE-th step, as from poses, so runs of both sources line up
+        step = cols["step"][::SUBSAMPLE]
+        largest = cols["largest_cluster"][::SUBSAMPLE]
         if np.nanmax(largest) > 1.0:  # a count of robots rather than a fraction
             largest = largest / n
-        disp, source = cols["dispersion"], "metrics.csv"
+        disp, source = cols["dispersion"][::SUBSAMPLE], "metrics.csv"
     else:
         pose = np.load(run_dir / "trajectory.npz")["pose"][::SUBSAMPLE]
         step = np.arange(len(pose)) * SUBSAMPLE

@@ -282,6 +282,11 @@ class OutputLock:
                     fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
                 except OSError as exc:
                     holder = os.read(fd, 4096).decode(errors="replace")
+                    for _wait in range(20):  # the holder writes who it is just after locking
+                        if holder.strip():
+                            break
+                        time.sleep(0.05)
+                        holder = os.pread(fd, 4096, 0).decode(errors="replace")
                     os.close(fd)
                     if exc.errno not in (errno.EAGAIN, errno.EACCES):
                         raise

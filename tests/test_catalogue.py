@@ -907,7 +907,10 @@ def test_an_interrupted_sweep_stops_its_workers_and_exits_130(tmp_path, sig):
         time.sleep(0.1)
     assert not any(_alive(w) for w in workers)
     hidden = [q.name for q in (tmp_path / "s" / "runs").iterdir() if q.name.startswith(".")]
-    assert hidden == [] and not (tmp_path / ".s.lock").exists()
+    # No staging folder is left; the runs in flight keep their checkpoints, which the
+    # rerun continues from (issue 11: long runs lose nothing).
+    assert all(h.endswith(".inprogress") for h in hidden), hidden
+    assert not (tmp_path / ".s.lock").exists()
 
 
 def test_workers_end_when_the_sweep_is_killed_with_sigkill(tmp_path):

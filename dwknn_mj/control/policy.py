@@ -30,18 +30,15 @@ policy sees the same numbers in the environment and in a run.
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
 import math
-import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..config import ConfigError, RobotParams, RunConfig, require
+from ..plugins import load_module
 from .base import Action, Controller, ControllerError, Observation, Requirements
 
 DEFAULT_SENSORS = ("proximity", "rab", "wheel_speeds")
@@ -158,30 +155,7 @@ def load_callable(spec: str, what: str = "policy") -> Callable[..., Any]:
         raise ConfigError(f"parameter '{what}' = {spec!r} is not allowed; allowed: "
                           "path/to/file.py:name or package.module:name")
     where, attr = spec.rsplit(":", 1)
-    if where.endswith(".py") or "/" in where or "\\" in where:
-        path = Path(where)
-        if not path.is_file():
-            raise ConfigError(f"parameter '{what}': file '{path}' does not exist")
-        mod_name = f"dwknn_user_policy_{abs(hash(str(path.resolve())))}"
-        module = sys.modules.get(mod_name)
-        if module is None:
-            spec_ = importlib.util.spec_from_file_location(mod_name, path)
-            if spec_ is None or spec_.loader is None:
-                raise ConfigError(f"parameter '{what}': '{path}' is not a Python file")
-            module = importlib.util.module_from_spec(spec_)
-            sys.modules[mod_name] = module
-            try:
-                spec_.loader.exec_module(module)
-            except Exception as exc:
-                del sys.modules[mod_name]
-                raise ConfigError(f"parameter '{what}': importing '{path}' failed: "
-                                  f"{type(exc).__name__}: {exc}") from exc
-    else:
-        try:
-            module = importlib.import_module(where)
-        except Exception as exc:
-            raise ConfigError(f"parameter '{what}': cannot import module '{where}': "
-                              f"{type(exc).__name__}: {exc}") from exc
+    module = load_module(where, f"parameter '{what}'", what)
     fn = getattr(module, attr, None)
     if not callable(fn):
         raise ConfigError(f"parameter '{what}': '{where}' has no callable '{attr}'")

@@ -17,14 +17,11 @@ the name and what is allowed, before the run starts.
 from __future__ import annotations
 
 import dataclasses
-import importlib
-import importlib.util
-import sys
 from functools import lru_cache
 from importlib.metadata import entry_points
-from pathlib import Path
 
 from ..config import ConfigError
+from ..plugins import load_object
 from .base import SENSORS, Controller
 
 ENTRY_POINT_GROUP = "dwknn_mj.controllers"
@@ -48,37 +45,6 @@ def _allowed() -> str:
             "package.module:Class")
 
 
-def _from_file(path: Path, attr: str, name: str) -> object:
-    if not path.is_file():
-        raise ConfigError(f"controller '{name}': file '{path}' does not exist")
-    mod_name = f"dwknn_user_controller_{abs(hash(str(path.resolve())))}"
-    spec = importlib.util.spec_from_file_location(mod_name, path)
-    if spec is None or spec.loader is None:
-        raise ConfigError(f"controller '{name}': '{path}' is not a Python file")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[mod_name] = module  # dataclasses and pickling look classes up here
-    try:
-        spec.loader.exec_module(module)
-    except Exception as exc:  # the user's code: report it, whatever it raised
-        del sys.modules[mod_name]
-        raise ConfigError(f"controller '{name}': importing '{path}' failed: "
-                          f"{type(exc).__name__}: {exc}") from exc
-    if not hasattr(module, attr):
-        raise ConfigError(f"controller '{name}': '{path}' has no '{attr}'")
-    return getattr(module, attr)
-
-
-def _from_module(module_name: str, attr: str, name: str) -> object:
-    try:
-        module = importlib.import_module(module_name)
-    except Exception as exc:
-        raise ConfigError(f"controller '{name}': cannot import module '{module_name}': "
-                          f"{type(exc).__name__}: {exc}") from exc
-    if not hasattr(module, attr):
-        raise ConfigError(f"controller '{name}': module '{module_name}' has no '{attr}'")
-    return getattr(module, attr)
-
-
 @lru_cache(maxsize=64)
 def load_controller(name: str) -> type[Controller]:
     """The controller class a name refers to; :class:`ConfigError` if there is none."""
@@ -91,10 +57,7 @@ def load_controller(name: str) -> type[Controller]:
     if ":" not in spec:
         raise ConfigError(f"unknown controller '{name}'; allowed: {_allowed()}")
     where, attr = spec.rsplit(":", 1)
-    if where.endswith(".py") or "/" in where or "\\" in where:
-        obj = _from_file(Path(where), attr, name)
-    else:
-        obj = _from_module(where, attr, name)
+    obj = load_object(where, attr, f"controller '{name}'", "controller")
     check_controller_class(obj, name)
     return obj  # type: ignore[return-value]
 

@@ -31,19 +31,16 @@ the run; a bad result, or a metric that raises, is a :class:`MetricError`.
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
 import inspect
-import sys
 from collections.abc import Callable, Mapping
 from functools import lru_cache
 from importlib.metadata import entry_points
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..config import ConfigError
+from ..plugins import load_object
 
 ENTRY_POINT_GROUP = "dwknn_mj.metrics"
 MetricFn = Callable[[np.ndarray, dict[str, np.ndarray], Any], dict[str, np.ndarray]]
@@ -65,37 +62,6 @@ def _allowed() -> str:
                " or the name of an installed metric (none is installed)"))
 
 
-def _from_file(path: Path, attr: str, spec: str) -> object:
-    if not path.is_file():
-        raise ConfigError(f"metric '{spec}': file '{path}' does not exist")
-    mod_name = f"dwknn_user_metric_{abs(hash(str(path.resolve())))}"
-    loader_spec = importlib.util.spec_from_file_location(mod_name, path)
-    if loader_spec is None or loader_spec.loader is None:
-        raise ConfigError(f"metric '{spec}': '{path}' is not a Python file")
-    module = importlib.util.module_from_spec(loader_spec)
-    sys.modules[mod_name] = module
-    try:
-        loader_spec.loader.exec_module(module)
-    except Exception as exc:  # the user's code: report whatever it raised
-        del sys.modules[mod_name]
-        raise ConfigError(f"metric '{spec}': importing '{path}' failed: "
-                          f"{type(exc).__name__}: {exc}") from exc
-    if not hasattr(module, attr):
-        raise ConfigError(f"metric '{spec}': '{path}' has no '{attr}'")
-    return getattr(module, attr)
-
-
-def _from_module(module_name: str, attr: str, spec: str) -> object:
-    try:
-        module = importlib.import_module(module_name)
-    except Exception as exc:
-        raise ConfigError(f"metric '{spec}': cannot import module '{module_name}': "
-                          f"{type(exc).__name__}: {exc}") from exc
-    if not hasattr(module, attr):
-        raise ConfigError(f"metric '{spec}': module '{module_name}' has no '{attr}'")
-    return getattr(module, attr)
-
-
 @lru_cache(maxsize=64)
 def load_metric(spec: str) -> MetricFn:
     """The metric function ``spec`` names; :class:`ConfigError` if there is none."""
@@ -109,10 +75,7 @@ def load_metric(spec: str) -> MetricFn:
             raise ConfigError(f"unknown metric '{spec}'; allowed: {_allowed()}")
         target = eps[0].value
     where, attr = target.rsplit(":", 1)
-    if where.endswith(".py") or "/" in where or "\\" in where:
-        fn = _from_file(Path(where), attr, spec)
-    else:
-        fn = _from_module(where, attr, spec)
+    fn = load_object(where, attr, f"metric '{spec}'", "metric")
     check_metric_function(fn, f"metric '{spec}'")
     return fn  # type: ignore[return-value]
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._geometry_kernels import ray_box_t as _ray_box
 from .._jit import njit
 from ..geometry import ray_box, ray_disc
 
@@ -42,29 +43,6 @@ def line_of_sight_reference(pose: np.ndarray, body_radius: float, boxes: np.ndar
     else:
         wall = np.full(n, np.inf)
     return np.where(robot < wall, np.maximum(robot - body_radius, 0.0), np.inf)
-
-
-@njit
-def _ray_box(ox, oy, ux, uy, bx, by, hx, hy):
-    """Slab test of one ray against one box: the distance, inf where missed."""
-    tn = -np.inf
-    tf = np.inf
-    for ax in range(2):
-        o, u = (ox, ux) if ax == 0 else (oy, uy)
-        lo, hi = (bx - hx, bx + hx) if ax == 0 else (by - hy, by + hy)
-        if u == 0.0:
-            if o < lo or o > hi:
-                return np.inf
-        else:
-            t1 = (lo - o) / u
-            t2 = (hi - o) / u
-            if t1 > t2:
-                t1, t2 = t2, t1
-            tn = max(tn, t1)
-            tf = min(tf, t2)
-    if tn <= tf and tf >= 0:
-        return tn if tn >= 0 else tf
-    return np.inf
 
 
 @njit

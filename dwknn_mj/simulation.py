@@ -460,21 +460,15 @@ def simulate(cfg: RunConfig, progress: Callable[[int, int], None] | None = None,
     this step's telemetry. ``poses`` overrides the seeded initial placement;
     ``controller`` (an instance) replaces the configured one.
     """
+    from .checkpoint import drive  # the one step loop; without a checkpointer here
+
     sim = Simulation(cfg, controller=controller, poses=poses)
     try:
         obs = sim.reset()
-        while obs is not None:
-            step = obs.step
-            action = sim.decide(obs)
-            pose = sim.state.pose
-            obs = sim.advance(action)
-            if on_step is not None:
-                on_step(step, pose, action.telemetry)
-            if progress is not None:
-                progress(step, cfg.steps)
-    finally:
+    except BaseException:
         sim.close()
-    return sim.result()
+        raise
+    return drive(sim, obs, None, progress=progress, on_step=on_step)
 
 
 def _account(health: dict, state) -> None:

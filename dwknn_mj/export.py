@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from .config import ConfigError
+from .config import flatten as config_flatten
 from .results import OutputError, commit_folder, load_run, run_status, staging_dir
 
 FORMATS = ("csv", "parquet")
@@ -50,18 +51,10 @@ def find_runs(path: str | Path) -> list[tuple[str, Path]]:
                       "allowed: a run folder or a sweep folder")
 
 
-def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    """Nested parameters as dotted names; lists as JSON text (one cell each)."""
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        name = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.update(flatten(v, name + "."))
-        elif isinstance(v, list | tuple):
-            out[name] = json.dumps(v)
-        else:
-            out[name] = v
-    return out
+def flatten(d: dict[str, Any]) -> dict[str, Any]:
+    """Nested parameters as dotted names (config.flatten); lists as JSON text (one cell each)."""
+    return {k: json.dumps(v) if isinstance(v, list | tuple) else v
+            for k, v in config_flatten(d).items()}
 
 
 def robot_columns(run: dict[str, Any]) -> dict[str, np.ndarray]:

@@ -10,17 +10,9 @@ from dwknn_mj.geometry import arena_boxes, proximity
 from dwknn_mj.sensing import _rab_kernels as rk
 from dwknn_mj.sensing.rab import RabEmulator, links_in_range_reference, messages_reference
 
+from .helpers import crowd
+
 R_S = 0.085036758
-
-
-def crowd(n, seed, spread=1.5):
-    rng = np.random.default_rng(seed)
-    pts = []
-    while len(pts) < n:
-        p = rng.uniform(-spread, spread, 2)
-        if all(np.hypot(*(p - q)) >= 2 * R_S for q in pts):
-            pts.append(p)
-    return np.column_stack([pts, rng.uniform(-np.pi, np.pi, n)])
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

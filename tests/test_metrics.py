@@ -15,19 +15,11 @@ from dwknn_mj.control.sph import m4_kernel
 from dwknn_mj.metrics import geometric as geo
 from dwknn_mj.simulation import Simulation, simulate
 
+from .helpers import crowd
+
 H, D0, R_S = 0.75, 0.3, 0.085036758
 GENERIC = ["clusters", "largest_cluster", "dispersion", "fag", "mean_speed", "contacts"]
 DWKNN = ["fw", "amde", "link_clusters", "link_largest"]
-
-
-def crowd(n, seed, spread=1.5):
-    rng = np.random.default_rng(seed)
-    pts = []
-    while len(pts) < n:
-        p = rng.uniform(-spread, spread, 2)
-        if all(np.hypot(*(p - q)) >= 2 * R_S for q in pts):
-            pts.append(p)
-    return np.column_stack([pts, rng.uniform(-np.pi, np.pi, n)])
 
 
 # -- DW-KNN's metrics (docs/model.md#6-metrics) -----------------------------------------------

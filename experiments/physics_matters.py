@@ -52,12 +52,12 @@ gauci           the Gauci controller at its defaults (controller.name = "gauci")
 Metrics: F_w, F_ag, AMDE, the largest-cluster fraction and the dispersion, each where the
 runs' metrics.csv has the column (a metric missing is named and left out). ``--quick``
 runs 3 seeds of 300 steps and the extreme value of each condition, for a first look;
-``--plan`` prints the sweeps and their run counts. The full study is about 1050 runs of
-2000 steps. From the README's benchmark table (an idle machine: dynamic 4.8 ms per step
-at N = 50, about 40 ms at N = 400 and 100 ms at N = 800) that is an estimated 3.7
-core-hours, two fifths of it the N = 800 crowding case (``--only`` leaves it out); on a loaded
-machine it is several times more (measured during development with ~8 jobs sharing 2
-cores: 29 ms per step at N = 50, 260 ms at N = 400).
+``--plan`` prints the sweeps and their run counts. The full study is 982 runs of 2000
+steps: 25 seeds everywhere except the two densest crowding cases, N = 400 (10 seeds) and
+N = 800 (6 seeds), each its own sweep (SEED_CAPS: at 80 and 200 s per dynamic run, 25
+seeds of those two alone would cost more than the rest of the study). On an idle 2-core
+machine (dynamic N = 50 about 8.6 s per run) it is about 2.2 core-hours, a bit over an
+hour with ``--workers 2``; a loaded machine takes several times more.
 Rerunning the same command resumes: finished runs are kept.
 """
 
@@ -93,6 +93,16 @@ CONDITIONS: dict[str, tuple[str | None, list, object, str, bool]] = {
 }
 # Base overrides a condition replaces: Gauci runs at its own defaults (K is DW-KNN's).
 CONDITION_BASE = {"gauci": {"controller.name": "gauci", "n": 50}}
+# Seeds per value where 25 would not fit the study's budget: a dynamic N = 400 run takes
+# about 80 s and N = 800 about 200 s of a core (README benchmark), so 25 seeds of both
+# alone would be 1.9 core-hours, more than the rest of the study together. A capped value
+# is its own sweep, named CONDITION_KEYVALUE (crowding_n800).
+SEED_CAPS: dict[str, dict[object, int]] = {"crowding": {400: 10, 800: 6}}
+
+
+def condition_of(sweep: str) -> str:
+    """The condition a sweep belongs to: its name up to a seed-capped value's suffix."""
+    return sweep.split("_n")[0] if sweep.startswith("crowding") else sweep
 
 
 def toml_value(v: object) -> str:
@@ -131,9 +141,15 @@ def plan(seeds: int, steps: int, quick: bool, only: list[str] | None) -> dict[st
             print(f"physics_matters: skipping condition '{name}': not available in this install "
                   f"({why})", file=sys.stderr)
             continue
-        grid = {"backend": ["kinematic", "dynamic"], **({key: values} if key else {}),
-                "seeds": seeds}
-        sweeps[name] = (cbase, grid)
+        caps = SEED_CAPS.get(name, {})
+        free = [v for v in values if v not in caps]
+        if free or not key:
+            sweeps[name] = (cbase, {"backend": ["kinematic", "dynamic"],
+                                    **({key: free} if key else {}), "seeds": seeds})
+        for v in values:
+            if v in caps:
+                sweeps[f"{name}_{key}{v}"] = (cbase, {"backend": ["kinematic", "dynamic"],
+                                                      key: [v], "seeds": min(seeds, caps[v])})
     return sweeps
 
 
@@ -151,7 +167,8 @@ def gather(out: Path, sweeps: dict) -> tuple[list[dict], list[dict], list[dict]]
     div: list[dict] = []
     for name in sweeps:
         folder = out / name / "compare-backend"
-        conds = [c for c in CONDITIONS if c in sweeps] if name == "baseline" else [name]
+        ran = {condition_of(x) for x in sweeps}
+        conds = [c for c in CONDITIONS if c in ran] if name == "baseline" else [condition_of(name)]
         for cond in conds:
             key, _values, default, _label, _log = CONDITIONS[cond]
             for src, dst in (("comparison.csv", gaps), ("health.csv", health),
@@ -174,7 +191,8 @@ def failures(out: Path, sweeps: dict) -> dict[tuple[str, str], tuple[int, int]]:
     counts: dict[tuple[str, str], list[int]] = {}
     for name in sweeps:
         manifest = json.loads((out / name / MANIFEST).read_text())
-        conds = [c for c in CONDITIONS if c in sweeps] if name == "baseline" else [name]
+        ran = {condition_of(x) for x in sweeps}
+        conds = [c for c in CONDITIONS if c in ran] if name == "baseline" else [condition_of(name)]
         for cond in conds:
             key, _values, default, _label, _log = CONDITIONS[cond]
             for run in manifest["runs"].values():

@@ -607,7 +607,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("plot", help="Figure 3, Figure 2 and summary tables of a sweep")
-    p.add_argument("sweep_dir")
+    p.add_argument("sweep_dir", nargs="+", metavar="SWEEP_DIR",
+                   help="one sweep folder, or several read together (then --out is required)")
     p.add_argument("--out", metavar="DIR", help="default SWEEP_DIR/plots")
     p.add_argument("--reference", choices=REFERENCES,
                    help="also draw the reference band into Figure 3 and write the validation report")
@@ -618,7 +619,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("validate", help="where each backend's median falls against the ARGoS "
                        "quartiles")
-    p.add_argument("sweep_dir")
+    p.add_argument("sweep_dir", nargs="+", metavar="SWEEP_DIR",
+                   help="one sweep folder, or several read together (then --out is required)")
     p.add_argument("--reference", choices=REFERENCES, default="argos")
     p.add_argument("--at", type=int, nargs="+", metavar="STEP",
                    help="control steps, multiples of 10 (default 400 1200 2000)")
@@ -627,7 +629,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("compare", help="paired differences along one grid key (backend, "
                        "controller, or any other), paired by seed")
-    p.add_argument("sweep_dir")
+    p.add_argument("sweep_dir", nargs="+", metavar="SWEEP_DIR",
+                   help="one sweep folder, or several read together (then --out is required)")
     p.add_argument("--what", default="backend", metavar="KEY",
                    help="backend, controller, or any key the grid varies (default backend)")
     p.add_argument("--baseline", metavar="VALUE",

@@ -218,3 +218,33 @@ def test_a_controller_without_links_is_read_generically(tmp_path):
                                            "mean_speed", "contacts"}
     with pytest.raises(FileNotFoundError, match="no complete DW-KNN runs"):
         validate_sweep(sweep, at=[10])
+
+
+def test_two_sweeps_read_together_validate_both_backends(paper_sweep, tmp_path, capsys):
+    """A kinematic and a dynamic sweep of the same grid, run apart, are one report."""
+    (tmp_path / "grid.toml").write_text(PAPER_CASE.replace('backend = "kinematic"',
+                                                           'backend = "dynamic"')
+                                        .replace("seeds = 2", "seeds = 1")
+                                        .replace("d0 = [0.3, 0.25]", "d0 = [0.3]"))
+    dyn = tmp_path / "dyn"
+    assert run_sweep(tmp_path / "grid.toml", dyn, workers=1, quiet=True) == 0
+    out = tmp_path / "both"
+    assert main(["validate", str(paper_sweep), str(dyn), "--at", "10", "30"]) == 2
+    assert "--out is required when several sweeps" in capsys.readouterr().err
+    assert main(["validate", str(paper_sweep), str(dyn), "--at", "10", "30",
+                 "--out", str(out)]) == 0
+    table = rows(out / "validation.csv")
+    assert {r["backend"] for r in table} == {"kinematic", "dynamic"}
+    assert len(table) == 2 * 2 * 2 * 3  # backends x K x steps x metrics
+    dyn_k2 = next(r for r in table if r["backend"] == "dynamic" and r["k"] == "2"
+                  and r["step"] == "30" and r["metric"] == "fw")
+    one = float(rows(dyn / "runs" / "dynamic-n50-k2-seed0-d0=0.3" / "metrics.csv")[30]["fw"])
+    assert float(dyn_k2["backend_median"]) == pytest.approx(one, abs=1e-12)
+    capsys.readouterr()
+    assert main(["plot", str(paper_sweep), str(dyn), "--reference", "argos", "--at", "10", "30",
+                 "--out", str(out)]) == 0
+    assert (out / "figure3_argos_n50.png").is_file()
+    # The same sweep twice holds the same runs twice: refused, naming the run.
+    assert main(["compare", str(dyn), str(dyn), "--out", str(tmp_path / "c")]) == 2
+    assert "is in both" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists()

@@ -17,7 +17,7 @@ robots of the distance between the same robot on the two backends, from identica
 from __future__ import annotations
 
 import csv
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -30,11 +30,12 @@ from .sweepdata import (
     band,
     canonical_key,
     controller_label,
+    default_out,
     grid_keys,
     group_runs,
     hashable,
     last_step,
-    load_sweep,
+    load_sweeps,
     metric_columns,
     metric_label,
     output_dir,
@@ -130,21 +131,23 @@ def _fmt(v: Any) -> str:
     return controller_label(v) if isinstance(v, str) else str(v)
 
 
-def compare(sweep_dir: str | Path, out: str | Path | None = None, what: str = "backend",
+def compare(sweep_dir: str | Path | Sequence[str | Path], out: str | Path | None = None,
+            what: str = "backend",
             baseline: str | None = None, warn: Callable[[str], None] | None = None
             ) -> list[Path]:
     """Write ``report.md``, ``comparison.csv`` and one figure per compared group into
     ``out`` (default ``SWEEP_DIR/compare-<what>``); for the backend also ``divergence.csv``
     and ``health.csv``. ``warn`` receives one line per group with too few pairs."""
     pyplot = plt()
-    runs = load_sweep(sweep_dir)
+    runs = load_sweeps(sweep_dir)
     key = resolve_what(runs, what)
     base = resolve_baseline(runs, key, baseline)
     paired = pair_runs(runs, key, base)
     if not paired:
-        raise FileNotFoundError(f"sweep '{sweep_dir}' has no runs paired by seed across '{key}'")
+        names = ", ".join(map(str, [sweep_dir] if isinstance(sweep_dir, (str, Path)) else sweep_dir))
+        raise FileNotFoundError(f"sweep '{names}' has no runs paired by seed across '{key}'")
     metrics = metric_columns(runs)
-    out_dir = Path(out) if out else Path(sweep_dir) / f"compare-{safe_name(what)}"
+    out_dir = Path(out) if out else default_out(sweep_dir, f"compare-{safe_name(what)}")
     output_dir(out_dir)
     dt = runs[0]["params"]["dt"]
     is_backend = canonical_key(key) == "backend"

@@ -9,6 +9,7 @@ under each backend's, so that both backends are read against the same band.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -19,8 +20,9 @@ from .sweepdata import (
     band,
     canonical_key,
     controller_label,
+    default_out,
     group_runs,
-    load_sweep,
+    load_sweeps,
     metric_columns,
     metric_label,
     output_dir,
@@ -139,7 +141,7 @@ def _has_links(run_dir: Path) -> bool:
         return "links" in z.files
 
 
-def plot_sweep(sweep_dir: str | Path, out: str | Path | None = None,
+def plot_sweep(sweep_dir: str | Path | Sequence[str | Path], out: str | Path | None = None,
                reference: str | None = None, at: list[int] | None = None) -> list[Path]:
     """Figure 3 per group, Figure 2 (K = 3 or the first K, lowest seed, per backend), the
     summary tables at ``at`` (default: see :func:`.sweepdata.resolve_steps`), and with a
@@ -148,11 +150,11 @@ def plot_sweep(sweep_dir: str | Path, out: str | Path | None = None,
     from ..render.figures import figure2
     from .validate import check_validation, validate_sweep
 
-    runs = load_sweep(sweep_dir)
+    runs = load_sweeps(sweep_dir)
     steps = resolve_steps(runs, at)  # refuse bad times before anything is written
     if reference is not None:
         check_validation(runs, reference, at)
-    out_dir = Path(out) if out else Path(sweep_dir) / "plots"
+    out_dir = Path(out) if out else default_out(sweep_dir, "plots")
     output_dir(out_dir)
     paths = figure3(runs, out_dir)
     paths += summary_table(runs, out_dir, list(steps))

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -111,6 +112,36 @@ def load_sweep(sweep_dir: str | Path) -> list[dict]:
     if not out:
         raise OutputError(f"sweep '{sweep_dir}' has no complete runs yet")
     return out
+
+
+def load_sweeps(sweep_dirs: str | Path | Sequence[str | Path]) -> list[dict]:
+    """The complete runs of one sweep or of several taken together (a kinematic and a
+    dynamic sweep of the same grid, say), in the order given. A run id may come from one
+    sweep only: the same run in two folders is refused, naming both."""
+    dirs = [sweep_dirs] if isinstance(sweep_dirs, (str, Path)) else list(sweep_dirs)
+    if not dirs:
+        raise OutputError("no sweep folder given")
+    runs: list[dict] = []
+    seen: dict[str, Path] = {}
+    for d in dirs:
+        for r in load_sweep(d):
+            if r["id"] in seen:
+                raise OutputError(f"run '{r['id']}' is in both '{seen[r['id']]}' and '{d}'; "
+                                  "give sweeps whose runs differ")
+            seen[r["id"]] = Path(d)
+            runs.append(r)
+    return runs
+
+
+def default_out(sweep_dirs: str | Path | Sequence[str | Path], name: str) -> Path:
+    """SWEEP_DIR/name for one sweep; several sweeps have no folder of their own, so the
+    caller must name one (refused before anything is written)."""
+    if isinstance(sweep_dirs, (str, Path)):
+        return Path(sweep_dirs) / name
+    if len(sweep_dirs) == 1:
+        return Path(sweep_dirs[0]) / name
+    raise OutputError("--out is required when several sweeps are read together (the report "
+                      "belongs to none of them)")
 
 
 def grid_keys(runs: list[dict]) -> list[str]:

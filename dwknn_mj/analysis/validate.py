@@ -12,6 +12,7 @@ settings) are left out and counted, since the reference used the paper's.
 from __future__ import annotations
 
 import csv
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -22,8 +23,9 @@ from ..reference import REFERENCE_METRICS, ReferenceCase, load_reference
 from .sweepdata import (
     PAPER_STEPS,
     backend_order,
+    default_out,
     group_runs,
-    load_sweep,
+    load_sweeps,
     metric_label,
     output_dir,
     resolve_steps,
@@ -86,14 +88,14 @@ def validation_rows(runs: list[dict], reference: dict[tuple[int, int], Reference
     return rows
 
 
-def validate_sweep(sweep_dir: str | Path, reference: str = "argos",
+def validate_sweep(sweep_dir: str | Path | Sequence[str | Path], reference: str = "argos",
                    at: list[int] | tuple[int, ...] | None = None,
                    out: str | Path | None = None) -> list[Path]:
     """Write ``validation.md`` and ``validation.csv`` (default into SWEEP_DIR/plots)."""
-    all_runs = load_sweep(sweep_dir)
+    all_runs = load_sweeps(sweep_dir)
     ref, runs, left, steps = check_validation(all_runs, reference, at)
     rows = validation_rows(runs, ref, steps)
-    out_dir = Path(out) if out else Path(sweep_dir) / "plots"
+    out_dir = Path(out) if out else default_out(sweep_dir, "plots")
     output_dir(out_dir)
     p_csv, p_md = out_dir / "validation.csv", out_dir / "validation.md"
     with open(p_csv, "w", newline="") as f:

@@ -23,9 +23,12 @@
             two spinning robots in contact drag each other upwards (the tangent plane of a
             side contact includes the vertical) and tip over under hard random commands.
   Wheel servo: velocity actuator, kv 0.05 N m s/rad, torque limit 0.06 N m.
-    With about a quarter of the weight (3.9 N) on each wheel and friction 1, a wheel can
-    transmit about 3.9 N x 0.0291 m = 0.11 N m before it slips; the limit sits at about half
-    of that, so the servo saturates before the tyre does and the wheels never spin
+    Each wheel carries 2.39 N at rest (measured, tests/test_physical.py), not a quarter of
+    the 15.7 N weight: MuJoCo's pyramidal-cone solution shares the weight of this statically
+    indeterminate body unevenly between wheels and casters, and the share moves with the
+    friction (dwknn_mj/physical.py). With friction 1 a wheel can then transmit about
+    2.39 N x 0.0291 m = 0.070 N m before it slips; the limit sits 15 % below that, so the
+    servo saturates before the tyre does and the wheels do not spin at the paper's settings
     (tests/test_dynamic_physics.py measures slip below 2 %). 0.06 N m still accelerates the
     robot to 0.1 m/s in well under one 0.1 s control step.
   Proximity: 24 rangefinders on ring sites at radius r_s, elevation 0.06 m, first at +7.5 deg,

@@ -127,3 +127,35 @@ def test_bad_physical_conditions_are_refused(name, value, allowed):
     with pytest.raises(ConfigError, match=rf"'{name}'.*allowed: .*{allowed}".replace("(", r"\(")
                        .replace(")", r"\)").replace("[", r"\[").replace("]", r"\]")):
         make_config(overrides={name: value})
+
+
+def wheel_and_caster_loads(mu):
+    """(per-wheel, per-caster) normal force [N] at rest, from MuJoCo's contact forces."""
+    backend = one_robot(floor_friction=mu)
+    for _ in range(10):
+        backend.step(np.zeros((1, 2)))
+    m, d = backend.model, backend.data
+    f = np.zeros(6)
+    loads: dict[str, float] = {}
+    for i, c in enumerate(d.contact[: d.ncon]):
+        mujoco.mj_contactForce(m, d, i, f)
+        other = m.geom(int(c.geom2 if c.geom1 == m.geom("floor").id else c.geom1)).name
+        loads[other] = loads.get(other, 0.0) + float(f[0])
+    assert sum(loads.values()) == pytest.approx(1.6 * 9.81, rel=1e-3)  # the whole weight
+    wheel = loads["fb0000/wheel_left"]
+    assert loads["fb0000/wheel_right"] == pytest.approx(wheel, rel=1e-6)
+    return wheel, loads["fb0000/caster_front"]
+
+
+def test_the_wheels_share_of_the_weight_moves_with_friction():
+    """The body rests on four points, a statically indeterminate split that MuJoCo's
+    pyramidal-cone solution resolves differently for each friction: the figures the model
+    file and dwknn_mj/physical.py quote (2.39 N per wheel at mu = 1, 5.78 N at 0.5)."""
+    w1, c1 = wheel_and_caster_loads(1.0)
+    w05, _ = wheel_and_caster_loads(0.5)
+    w01, c01 = wheel_and_caster_loads(0.1)
+    assert w1 == pytest.approx(2.39, abs=0.02) and c1 == pytest.approx(5.46, abs=0.02)
+    assert w05 == pytest.approx(5.78, abs=0.02)
+    assert w1 < w05 < w01 and c01 < 0.2  # lower friction: the wheels carry nearly all of it
+    # At mu = 1 the tyre can pass 2.39 N x r before slipping; the 0.06 N m servo saturates first.
+    assert 0.06 < w1 * R_WHEEL * 1.0

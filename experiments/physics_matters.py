@@ -79,7 +79,7 @@ from dwknn_mj.sweep import MANIFEST, run_sweep
 BASE = {"n": 50, "k": 3}
 METRICS = ("fw", "fag", "amde", "largest_cluster", "dispersion")
 LABELS = {"fw": "F_w", "fag": "F_ag", "amde": "AMDE [m]", "largest_cluster": "largest cluster",
-          "dispersion": "dispersion [m]"}
+          "dispersion": "dispersion [diameters^2]"}
 
 # name: (grid key, values beyond the default, the default, axis label, log x)
 CONDITIONS: dict[str, tuple[str | None, list, object, str, bool]] = {

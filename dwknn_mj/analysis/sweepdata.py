@@ -28,7 +28,8 @@ from ..sweep import read_manifest
 
 PAPER_STEPS = (400, 1200, 2000)  # the times of the paper's tables, in control steps
 LABELS = {"fw": "F_w", "fag": "F_ag", "amde": "AMDE [m]", "clusters": "clusters",
-          "largest_cluster": "largest cluster [fraction of N]", "dispersion": "dispersion [m]"}
+          "largest_cluster": "largest cluster [fraction of N]",
+          "dispersion": "dispersion [robot diameters^2]"}
 CONTROLLER_NAMES = {"dwknn": "DW-KNN", "knn": "KNN", "gauci": "Gauci"}
 
 

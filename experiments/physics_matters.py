@@ -31,12 +31,12 @@ floor_friction  1.0 (model), 0.5, 0.25, 0.1, 0.05 (the validated lower bound; py
                 the 2.06 N the 0.06 N m servo can push: harmless down to 0.5, marginal at
                 0.25, slipping at 0.1 (a spin-up from rest to 0.3 m/s slips by about 30 %)
                 and spinning at 0.05 (tests/test_physical.py).
-torque_limit    0.06 (model), 0.03, 0.015, 0.0075, 0.004 N m. A saturated servo accelerates
+torque_limit    0.06 (model), 0.03, 0.015, 0.004 N m. A saturated servo accelerates
                 the robot at about 17 tau m/s^2: 0.1 m/s is reached within one 0.1 s control
                 step at 0.06 N m, in 4 steps at 0.015 and 15 steps at 0.004, while the
                 controller expects each command to hold within its step.
-payload_mass    0 (model), 0.8, 1.6, 4.0, 8.0 kg on each robot's top plate: 0.5x to 5x the
-                robot's 1.6 kg, slowing every acceleration (effective mass 4.0 to 12 kg) and
+payload_mass    0 (model), 1.6, 4.0, 8.0 kg on each robot's top plate: 1x to 5x the
+                robot's 1.6 kg, slowing every acceleration (3.2 to 9.6 kg a robot) and
                 raising the centre of mass.
 crowding        N = 50 (paper), 100, 200, 400, 800 in the same 10 m x 6 m arena: 0.8 to 13
                 robots per m^2 (bodies cover up to 30 % of the floor). A first look (one
@@ -52,12 +52,10 @@ gauci           the Gauci controller at its defaults (controller.name = "gauci")
 Metrics: F_w, F_ag, AMDE, the largest-cluster fraction and the dispersion, each where the
 runs' metrics.csv has the column (a metric missing is named and left out). ``--quick``
 runs 3 seeds of 300 steps and the extreme value of each condition, for a first look;
-``--plan`` prints the sweeps and their run counts. The full study is 982 runs of 2000
-steps: 25 seeds everywhere except the two densest crowding cases, N = 400 (10 seeds) and
-N = 800 (6 seeds), each its own sweep (SEED_CAPS: at 80 and 200 s per dynamic run, 25
-seeds of those two alone would cost more than the rest of the study). On an idle 2-core
-machine (dynamic N = 50 about 8.6 s per run) it is about 2.2 core-hours, a bit over an
-hour with ``--workers 2``; a loaded machine takes several times more.
+``--plan`` prints the sweeps and their run counts. The full study is 858 runs of 2000
+steps: 25 seeds everywhere except the three densest crowding cases, N = 200 (15 seeds),
+400 (8) and 800 (6), each its own sweep, run last (SEED_CAPS says why). On an idle 2-core
+machine it is about 2 core-hours, a bit over an hour with ``--workers 2``.
 Rerunning the same command resumes: finished runs are kept.
 """
 
@@ -84,20 +82,22 @@ LABELS = {"fw": "F_w", "fag": "F_ag", "amde": "AMDE [m]", "largest_cluster": "la
 # name: (grid key, values beyond the default, the default, axis label, log x)
 CONDITIONS: dict[str, tuple[str | None, list, object, str, bool]] = {
     "floor_friction": ("floor_friction", [0.5, 0.25, 0.1, 0.05], 1.0, "floor friction mu", True),
-    "torque_limit": ("torque_limit", [0.03, 0.015, 0.0075, 0.004], 0.06,
+    "torque_limit": ("torque_limit", [0.03, 0.015, 0.004], 0.06,
                      "wheel torque limit [N m]", True),
-    "payload_mass": ("payload_mass", [0.8, 1.6, 4.0, 8.0], 0.0, "payload per robot [kg]", False),
+    "payload_mass": ("payload_mass", [1.6, 4.0, 8.0], 0.0, "payload per robot [kg]", False),
     "crowding": ("n", [100, 200, 400, 800], 50, "robots N in 10 m x 6 m", True),
     "speed": ("v_max", [0.2, 0.3, 0.5], 0.1, "v_max [m/s]", False),
     "gauci": (None, [], None, "controller", False),
 }
 # Base overrides a condition replaces: Gauci runs at its own defaults (K is DW-KNN's).
 CONDITION_BASE = {"gauci": {"controller.name": "gauci", "n": 50}}
-# Seeds per value where 25 would not fit the study's budget: a dynamic N = 400 run takes
-# about 80 s and N = 800 about 200 s of a core (README benchmark), so 25 seeds of both
-# alone would be 1.9 core-hours, more than the rest of the study together. A capped value
-# is its own sweep, named CONDITION_KEYVALUE (crowding_n800).
-SEED_CAPS: dict[str, dict[object, int]] = {"crowding": {400: 10, 800: 6}}
+# Seeds per value where 25 would not fit the study's budget (about one hour of both cores
+# on this 2-core machine): a dynamic run takes about 45 s at N = 200, 90 s at N = 400 and
+# 220 s at N = 800, so 25 seeds of those three alone would be 2.4 core-hours, more than
+# twice the rest of the study. 6 pairs is the fewest at which Wilcoxon's p can fall below
+# 0.05 (2/2^6 = 0.031). A capped value is its own sweep, CONDITION_KEYVALUE (crowding_n800),
+# run after every other sweep.
+SEED_CAPS: dict[str, dict[object, int]] = {"crowding": {200: 15, 400: 8, 800: 6}}
 
 
 def condition_of(sweep: str) -> str:
@@ -386,7 +386,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{'total':15s} {total:5d} runs of {steps} steps")
             return 0
         rc = 0
-        for name, (base, grid) in sweeps.items():
+        # The seed-capped, costliest sweeps last: a study cut short has everything else.
+        for name in sorted(sweeps, key=lambda s: s.startswith("crowding_")):
+            base, grid = sweeps[name]
             folder = out / name
             folder.mkdir(parents=True, exist_ok=True)
             (folder / "grid.toml").write_text(grid_text(base, grid))

@@ -53,9 +53,9 @@ def test_seed_capped_values_are_their_own_sweeps_of_the_same_condition():
     pm = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(pm)
     sweeps = pm.plan(25, 2000, False, ["crowding"])
-    assert list(sweeps) == ["baseline", "crowding", "crowding_n400", "crowding_n800"]
-    assert sweeps["crowding"][1]["n"] == [100, 200] and sweeps["crowding"][1]["seeds"] == 25
-    assert sweeps["crowding_n400"][1] == {"backend": ["kinematic", "dynamic"], "n": [400], "seeds": 10}
+    assert list(sweeps) == ["baseline", "crowding", "crowding_n200", "crowding_n400", "crowding_n800"]
+    assert sweeps["crowding"][1]["n"] == [100] and sweeps["crowding"][1]["seeds"] == 25
+    assert sweeps["crowding_n400"][1] == {"backend": ["kinematic", "dynamic"], "n": [400], "seeds": 8}
     assert sweeps["crowding_n800"][1]["seeds"] == 6
     assert pm.plan(3, 20, False, ["crowding"])["crowding_n800"][1]["seeds"] == 3  # a cap, not a floor
     assert {pm.condition_of(s) for s in sweeps} == {"baseline", "crowding"}

@@ -2,7 +2,8 @@
 
     python experiments/physics_matters.py [--seeds 25] [--steps 2000] [--workers W]
                                           [--out sweeps/physics-matters] [--quick]
-                                          [--only CONDITION ...] [--plan]
+                                          [--only CONDITION ...] [--skip SWEEP ...]
+                                          [--plan]
 
 Each condition the kinematic model ignores is varied alone from the paper's defaults
 (N = 50, K = 3, DW-KNN, Table I), on both backends with the same seeds, hence the same
@@ -364,6 +365,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="3 seeds, 300 steps, extreme values only")
     ap.add_argument("--only", nargs="+", choices=list(CONDITIONS), metavar="CONDITION",
                     help=f"conditions to run (default all: {', '.join(CONDITIONS)})")
+    ap.add_argument("--skip", nargs="+", default=[], metavar="SWEEP",
+                    help="sweeps to leave out, by the names --plan prints (e.g. crowding_n800); "
+                    "their runs already on disk are kept but not reported")
     ap.add_argument("--plan", action="store_true", help="print the sweeps and run counts; run nothing")
     ap.add_argument("--out", default="sweeps/physics-matters")
     ap.add_argument("--workers", type=int, default=None)
@@ -377,6 +381,12 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     try:
         sweeps = plan(seeds, steps, a.quick, a.only)
+        unknown = [x for x in a.skip if x not in sweeps]
+        if unknown or "baseline" in a.skip:
+            print(f"physics_matters: error: --skip {' '.join(unknown or ['baseline'])}: allowed: "
+                  f"{', '.join(x for x in sweeps if x != 'baseline')}", file=sys.stderr)
+            return 2
+        sweeps = {k: v for k, v in sweeps.items() if k not in a.skip}
         if a.plan:
             total = 0
             for name, (base, grid) in sweeps.items():

@@ -61,3 +61,6 @@ def test_seed_capped_values_are_their_own_sweeps_of_the_same_condition():
     assert {pm.condition_of(s) for s in sweeps} == {"baseline", "crowding"}
     # --quick keeps the extreme value only: a capped sweep alone, no empty uncapped one.
     assert list(pm.plan(3, 20, True, ["crowding"])) == ["baseline", "crowding_n800"]
+    # --skip leaves a costly sweep out by name; a name the plan lacks is refused.
+    assert pm.main(["--skip", "crowding_n800", "--only", "crowding", "--plan"]) == 0
+    assert pm.main(["--skip", "crowding_n900", "--plan"]) == 2

@@ -92,3 +92,76 @@ def test_rab_visibility_with_walls_obstacles_and_spread_swarm():
     i, j, _ = rk.rab_visible(pos[:, 0].copy(), pos[:, 1].copy(), params.range, R_S, boxes, True)
     ni, nj = links_in_range_reference(pos, params, R_S, boxes)
     assert np.array_equal(i, ni) and np.array_equal(j, nj) and len(i) > 1000
+
+
+def _random_observation(rng, n, m, coarse):
+    """Messages and rays for ``n`` robots: padding, self-ids, zero ranges, saturated and
+    negative payloads, rays at and below L0; ``coarse`` values make weight ties common."""
+    from dwknn_mj.sensing.payload import encode
+    from dwknn_mj.sensing.rab import Messages
+
+    sender = rng.integers(-1, n, (n, m)).astype(np.int64)
+    if coarse:
+        ranges = rng.integers(0, 4, (n, m)) * 0.25
+    else:
+        ranges = rng.uniform(0.0, 1.6, (n, m))
+        ranges[rng.random((n, m)) < 0.05] = 0.0
+    bearing = rng.uniform(-4.0, 4.0, (n, m))
+    sent = encode(rng.choice([0.0, 0.5, 1.0, 70.0, np.nan], n) if coarse
+                  else rng.uniform(0, 3, n), rng.uniform(-0.05, 0.12, n))
+    prox = np.where(rng.random((n, 24)) < 0.2, rng.uniform(0.0, 0.11, (n, 24)), np.inf)
+    prox[rng.random((n, 24)) < 0.02] = 0.1  # exactly L0: no force
+    return Messages(sender, ranges, bearing, sent), prox
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_dwknn_step_kernel_matches_the_numpy_stages(seed):
+    from dwknn_mj.config import RobotParams
+    from dwknn_mj.control._dwknn_kernels import dwknn_step
+    from dwknn_mj.control.dwknn import DWKNNParams, dwknn_step_reference
+
+    rng = np.random.default_rng(seed)
+    robot = RobotParams()
+    angles = np.asarray(robot.prox_angles())
+    coarse = seed % 2 == 0
+    n, m = int(rng.integers(1, 40)), int(rng.integers(0, 25))
+    msgs, prox = _random_observation(rng, n, m, coarse)
+    speed = rng.uniform(-0.02, 0.1, n)
+    rate = rng.normal(0, 0.1, (n, m))
+    for k in (1, 3, 5):
+        p = DWKNNParams(k=k)
+        for by_density in (True, False):
+            for act in (True, False):
+                for r in (None, rate):
+                    got = dwknn_step(msgs.sender, msgs.range, msgs.bearing, msgs.sent, speed,
+                                     np.zeros((0, 0)) if r is None else r, prox, angles, act,
+                                     by_density, k, p.h, p.k_s, p.k_d, p.d0, p.k_r, p.L0,
+                                     p.v_max, p.omega_max, p.k_w, robot.wheel_base)
+                    want = dwknn_step_reference(msgs, prox, speed, r, angles, p, by_density,
+                                                act, robot.wheel_base)
+                    density, links, wheels, v, payload = got
+                    assert links.dtype == np.int32 and np.array_equal(links, want[1])
+                    assert np.allclose(density, want[0], rtol=1e-13, atol=1e-13)
+                    assert np.allclose(wheels, want[2], rtol=1e-12, atol=1e-13)
+                    assert np.allclose(v, want[3], rtol=1e-12, atol=1e-13)
+                    # Rounding to mm/s may flip on a last-bit difference, nowhere else.
+                    assert np.abs(payload.astype(int) - want[4].astype(int)).max() <= 1
+                    if act and m and by_density:
+                        assert np.any(links >= 0) and np.any(wheels != 0)
+
+
+def test_payload_kernels_match_the_format():
+    from dwknn_mj.sensing import _payload_kernels as pk
+    from dwknn_mj.sensing.payload import decode, encode
+
+    density = np.array([0.0, 1.2345, 65.5355, 70.0, np.inf, -np.inf, np.nan, -1.0, 0.0005,
+                        0.0015, 2.5e-4])
+    speed = np.array([0.0, -0.0234, 0.1, 40.0, -40.0, np.nan, np.inf, -np.inf, 0.0005,
+                      -0.0015, 0.0625])
+    out = np.full((len(density), 10), 7, np.uint8)
+    for i in range(len(density)):
+        pk.encode_row(density[i], speed[i], out[i])
+    assert np.array_equal(out, encode(density, speed))  # half to even, saturated, NaN -> 0
+    raw = np.random.default_rng(0).integers(0, 256, (50, 10)).astype(np.uint8)
+    for a, b in zip(pk.decode_rows(raw), decode(raw), strict=True):
+        assert np.array_equal(a, b)

@@ -14,12 +14,14 @@ import numpy as np
 
 from ..config import ConfigError, RobotParams, require
 from ..sensing import payload as pl
+from ..sensing.rab import Messages
+from . import _dwknn_kernels
 from .base import Action, Controller, Observation, Requirements
 from .dwknn_metrics import link_metrics
 from .links import link_vector, repulsion_vector
 from .motion import wheel_speeds
-from .selection import dwknn_weights, select_k
-from .sph import sph_density
+from .selection import dwknn_weights, select_k_reference
+from .sph import sph_density_reference
 
 
 @dataclass
@@ -92,8 +94,9 @@ class DWKNNController(Controller):
         self.prev_range = np.full((n, n), np.nan) if self.p.v_mode == "range_rate" else None
 
     def relative_speed(self, msgs_range: np.ndarray, sender: np.ndarray,
-                       sender_speed: np.ndarray) -> np.ndarray:
-        """v_ij per message (N, M): literal v_i - v_j, or the measured range rate."""
+                       sender_speed: np.ndarray | None) -> np.ndarray:
+        """v_ij per message (N, M): literal v_i - v_j (``sender_speed`` (N, M): v_j), or
+        the measured range rate (which needs no ``sender_speed``)."""
         if self.p.v_mode == "literal":
             return self.speed[:, None] - sender_speed
         n = len(sender)
@@ -110,44 +113,61 @@ class DWKNNController(Controller):
         n = len(m.sender)
         if len(self.speed) != n:
             self.reset(n)
-        valid = m.valid
         p = self.p
-        density = sph_density(m.range, valid, p.h)
-        # Every receiver reads the same broadcast bytes: decode each sender's once.
-        rho_sent, v_sent = pl.decode(m.sent)
-        src = np.maximum(m.sender, 0)
-        rho_j, v_j = rho_sent[src], v_sent[src]
-        vrel = self.relative_speed(m.range, m.sender, v_j)
-
-        if obs.step == 0:  # senses and broadcasts only: no density has been received yet
-            wheels = np.zeros((n, 2))
-            self.speed = np.zeros(n)
-            links = np.full((n, p.k), -1, dtype=np.intp)
-            return self._action(wheels, links, density, self.speed)
-
-        weights = dwknn_weights(m.range, rho_j) if self.selection == "dwknn" else m.range
-        cols = select_k(weights, m.range, m.sender, p.k)  # (N, K)
-        selected = cols >= 0
-        if m.sender.shape[1]:
-            c = np.maximum(cols, 0)
-            links = np.where(selected, np.take_along_axis(m.sender, c, axis=1), -1)
-            d_sel = np.take_along_axis(m.range, c, axis=1)
-            b_sel = np.take_along_axis(m.bearing, c, axis=1)
-            v_sel = np.take_along_axis(vrel, c, axis=1)
-        else:
-            links = np.full((n, p.k), -1)
-            d_sel = b_sel = v_sel = np.zeros((n, p.k))
-
-        a = link_vector(d_sel, b_sel, v_sel, selected, p.k_s, p.k_d, p.d0)
-        a += repulsion_vector(obs.proximity, self.angles, p.k_r, p.L0)
-        wheels, v, _ = wheel_speeds(a, p.v_max, p.omega_max, p.k_w, self.robot.wheel_base)
+        rate = _NO_RATE
+        if p.v_mode == "range_rate":  # the measured rate needs last step's ranges, kept here
+            rate = self.relative_speed(m.range, m.sender, None)
+        # One compiled pass (_dwknn_kernels.dwknn_step); dwknn_step_reference is its numpy twin.
+        density, links, wheels, v, payload = _dwknn_kernels.dwknn_step(
+            np.ascontiguousarray(m.sender, dtype=np.int64),
+            np.ascontiguousarray(m.range, dtype=float),
+            np.ascontiguousarray(m.bearing, dtype=float),
+            np.ascontiguousarray(m.sent, dtype=np.uint8), self.speed, rate,
+            np.ascontiguousarray(obs.proximity, dtype=float), self.angles,
+            obs.step != 0,  # step 0 senses and broadcasts only: no density has been received
+            self.selection == "dwknn", p.k, p.h, p.k_s, p.k_d, p.d0, p.k_r, p.L0, p.v_max,
+            p.omega_max, p.k_w, self.robot.wheel_base)
         self.speed = v
-        return self._action(wheels, links, density, v)
+        return Action(wheels, payload, {"links": links, "density": density, "speed": v})
 
-    def _action(self, wheels: np.ndarray, links: np.ndarray, density: np.ndarray,
-                speed: np.ndarray) -> Action:
-        return Action(wheels, pl.encode(density, speed),
-                      {"links": links.astype(np.int32), "density": density, "speed": speed})
+
+_NO_RATE = np.zeros((0, 0))  # literal mode: v_ij = v_i - v_j from the decoded payloads
+
+
+def dwknn_step_reference(m: Messages, proximity: np.ndarray, speed: np.ndarray,
+                         rate: np.ndarray | None, angles: np.ndarray, p: DWKNNParams,
+                         by_density: bool, act: bool, wheel_base: float
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Numpy reference of ``_dwknn_kernels.dwknn_step`` (the tests' oracle), composed from
+    the readable stages: density, selection, links, repulsion, motion law, payload.
+
+    ``rate`` (N, M): measured range rates (``range_rate``), or None for v_i - v_j.
+    Returns (density, links int32, wheels, v, payload) as the kernel does."""
+    n = len(m.sender)
+    density = sph_density_reference(m.range, m.valid, p.h)
+    rho_sent, v_sent = pl.decode(m.sent)
+    src = np.maximum(m.sender, 0)
+    rho_j = rho_sent[src]
+    vrel = speed[:, None] - v_sent[src] if rate is None else rate
+    if not act:
+        v = np.zeros(n)
+        return (density, np.full((n, p.k), -1, np.int32), np.zeros((n, 2)), v,
+                pl.encode(density, v))
+    weights = dwknn_weights(m.range, rho_j) if by_density else m.range
+    cols = select_k_reference(weights, m.range, m.sender, p.k)
+    selected = cols >= 0
+    links = np.full((n, p.k), -1, dtype=np.int32)
+    d_sel = b_sel = v_sel = np.zeros((n, p.k))
+    if m.sender.shape[1]:
+        c = np.maximum(cols, 0)
+        links = np.where(selected, np.take_along_axis(m.sender, c, axis=1), -1).astype(np.int32)
+        d_sel = np.take_along_axis(m.range, c, axis=1)
+        b_sel = np.take_along_axis(m.bearing, c, axis=1)
+        v_sel = np.take_along_axis(vrel, c, axis=1)
+    a = link_vector(d_sel, b_sel, v_sel, selected, p.k_s, p.k_d, p.d0)
+    a += repulsion_vector(proximity, angles, p.k_r, p.L0)
+    wheels, v, _ = wheel_speeds(a, p.v_max, p.omega_max, p.k_w, wheel_base)
+    return density, links, wheels, v, pl.encode(density, v)
 
 
 class KNNController(DWKNNController):

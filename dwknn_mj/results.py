@@ -36,6 +36,7 @@ import sys
 import tempfile
 import time
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -402,7 +403,7 @@ BASE_BYTES = 300_000_000  # interpreter, numba, MuJoCo model: peak of a tiny run
 def check_memory(cfg, copies: int = 1) -> int:
     """Refuse a run (or ``copies`` concurrent runs) whose recorded arrays will not fit.
 
-    The arrays are held twice at the end (in memory and in the compressed file being
+    The arrays are held twice at the end (in memory and in the .npz being
     built). Returns the estimate in bytes."""
     per_run = 2 * (cfg.steps + 1) * cfg.n * recorded_bytes_per_robot_step(cfg) + BASE_BYTES
     need = copies * per_run
@@ -432,16 +433,43 @@ def metrics_csv(series: dict[str, np.ndarray]) -> str:
     return buf.getvalue()
 
 
+# An array is deflated only where that pays: a sample of it (DEFLATE_PROBES slices of
+# DEFLATE_PROBE bytes, spread over it) must shrink by DEFLATE_MIN_SAVING at level 1.
+# Measured trajectories (float poses, densities) are nearly incompressible: deflating an
+# N = 150, 2000-step run's 18 MB took 0.55 s of CPU to save 26 %, mostly on the ids.
+DEFLATE_PROBE = 16384
+DEFLATE_PROBES = 4
+DEFLATE_MIN_SAVING = 0.10
+DEFLATE_LEVEL = 3  # zlib level: 3 deflates the link ids 3x faster than 6, 1.4x larger
+
+
+def worth_deflating(arr: np.ndarray) -> bool:
+    """Whether deflating ``arr`` saves at least DEFLATE_MIN_SAVING, judged from a sample
+    (content only, so equal arrays always get the same answer)."""
+    raw = np.ascontiguousarray(arr).reshape(-1).view(np.uint8)
+    if len(raw) <= DEFLATE_PROBE * DEFLATE_PROBES:
+        return True  # small: deflating costs nothing worth measuring
+    step = (len(raw) - DEFLATE_PROBE) // (DEFLATE_PROBES - 1)
+    sample = b"".join(raw[k * step:k * step + DEFLATE_PROBE].tobytes()
+                      for k in range(DEFLATE_PROBES))
+    return len(zlib.compress(sample, 1)) <= (1.0 - DEFLATE_MIN_SAVING) * len(sample)
+
+
 def npz_bytes(**arrays: np.ndarray) -> bytes:
-    """A compressed .npz as bytes, with fixed zip timestamps so that equal arrays give
-    bit-identical files (numpy's savez stamps the current time)."""
+    """An .npz as bytes, each array deflated where that pays (:func:`worth_deflating`)
+    and stored otherwise, with fixed zip timestamps so that equal arrays give
+    bit-identical files (numpy's savez stamps the current time). ``np.load`` reads both."""
     buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+    with zipfile.ZipFile(buf, "w") as zf:
         for name, arr in arrays.items():
+            arr = np.asarray(arr)
+            npy = io.BytesIO()
+            np.lib.format.write_array(npy, arr, allow_pickle=False)
             info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-            info.compress_type = zipfile.ZIP_DEFLATED
-            with zf.open(info, "w") as f:
-                np.lib.format.write_array(f, np.asarray(arr), allow_pickle=False)
+            deflate = worth_deflating(arr)
+            zf.writestr(info, npy.getbuffer(),
+                        compress_type=zipfile.ZIP_DEFLATED if deflate else zipfile.ZIP_STORED,
+                        compresslevel=DEFLATE_LEVEL if deflate else None)
     return buf.getvalue()
 
 

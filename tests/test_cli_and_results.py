@@ -189,3 +189,24 @@ def test_a_lock_is_exclusive_and_released(tmp_path):
         with pytest.raises(OutputError, match=f"is being written by pid {os.getpid()}"):
             OutputLock(target).acquire()
     assert not (tmp_path / "a").exists()  # parents it made and that stayed empty are gone
+
+
+def test_npz_deflates_only_what_shrinks_and_reads_back():
+    import io
+    import zipfile
+
+    from dwknn_mj.results import npz_bytes
+
+    rng = np.random.default_rng(0)
+    arrays = {"pose": rng.normal(size=(400, 50, 3)),  # full-entropy floats: stored
+              "links": rng.integers(-1, 4, (400, 50, 3)).astype(np.int32),  # deflated
+              "tiny": np.arange(5.0)}  # small: deflated without probing
+    data = npz_bytes(**arrays)
+    with zipfile.ZipFile(io.BytesIO(data)) as zf:
+        kinds = {i.filename: i.compress_type for i in zf.infolist()}
+        assert kinds == {"pose.npy": zipfile.ZIP_STORED, "links.npy": zipfile.ZIP_DEFLATED,
+                         "tiny.npy": zipfile.ZIP_DEFLATED}
+        assert zf.getinfo("links.npy").compress_size < 0.5 * arrays["links"].nbytes
+    with np.load(io.BytesIO(data)) as back:
+        assert all(np.array_equal(back[k], v) for k, v in arrays.items())
+    assert npz_bytes(**arrays) == data  # same arrays, same bytes

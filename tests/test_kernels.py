@@ -165,3 +165,29 @@ def test_payload_kernels_match_the_format():
     raw = np.random.default_rng(0).integers(0, 256, (50, 10)).astype(np.uint8)
     for a, b in zip(pk.decode_rows(raw), decode(raw), strict=True):
         assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_kinematic_step_kernel_matches_numpy(seed):
+    from dwknn_mj.backends.kinematic import (
+        MAX_RESOLVE_ITERATIONS,
+        OVERLAP_TOLERANCE,
+        step_reference,
+    )
+
+    rng = np.random.default_rng(seed)
+    pose = crowd(80, seed, spread=0.9)
+    pose[:3, :2] = [[4.95, 0.0], [-4.96, 0.4], [0.0, 2.95]]  # at the walls
+    boxes = arena_boxes(10, 6, [[2.0, 2.0, 0.3, 0.3]])
+    wheels = rng.uniform(-0.2, 0.3, (80, 2))
+    wheels[:10, 1] = wheels[:10, 0]  # straight
+    wheels[10:12] = 0.0  # parked
+    want_pose, want_speed, want_contacts = step_reference(pose, wheels, 0.14, 1.0, R_S, boxes)
+    got_pose, got_speed, got_contacts = kk.kinematic_step(
+        pose[:, 0].copy(), pose[:, 1].copy(), pose[:, 2].copy(), wheels, 0.14, 1.0, R_S, boxes,
+        OVERLAP_TOLERANCE, MAX_RESOLVE_ITERATIONS)
+    assert got_contacts == want_contacts > 10  # the long step makes robots collide
+    assert np.allclose(got_pose, want_pose, rtol=0, atol=1e-12)
+    assert np.allclose(got_speed, want_speed, rtol=0, atol=1e-12)
+    assert np.all((got_pose[:, 2] >= -np.pi) & (got_pose[:, 2] < np.pi))
+    assert np.any(got_speed < 0.5 * (wheels[:, 0] + wheels[:, 1]) - 1e-6)  # cut by contacts

@@ -142,3 +142,46 @@ def resolve_overlaps(x, y, radius, boxes, tol, max_iter):
         if not moved:
             break
     return contacts
+
+
+@njit
+def kinematic_step(x, y, yaw, wheels, wheel_base, dt, radius, boxes, tol, max_iter):
+    """One control step of the ideal differential drive: every robot follows the exact arc
+    of its rim speeds (as ``kinematic.integrate_arc``), then overlaps are resolved
+    (:func:`resolve_overlaps`). Returns the new poses (N, 3) with yaw in [-pi, pi), the
+    forward speeds (N,) (the commanded one, scaled down where a collision cut the motion)
+    and the contacts seen."""
+    n = len(x)
+    px = np.empty(n)  # planned positions, then resolved in place
+    py = np.empty(n)
+    pose = np.empty((n, 3))
+    v_cmd = np.empty(n)
+    for i in range(n):
+        v = 0.5 * (wheels[i, 0] + wheels[i, 1])
+        w = (wheels[i, 1] - wheels[i, 0]) / wheel_base
+        th = yaw[i]
+        th1 = th + w * dt
+        if abs(w * dt) < 1e-9:  # straight: the chord is the arc
+            dx = v * dt * math.cos(th + 0.5 * w * dt)
+            dy = v * dt * math.sin(th + 0.5 * w * dt)
+        else:
+            dx = v / w * (math.sin(th1) - math.sin(th))
+            dy = -v / w * (math.cos(th1) - math.cos(th))
+        px[i] = x[i] + dx
+        py[i] = y[i] + dy
+        pose[i, 2] = (th1 + math.pi) % (2 * math.pi) - math.pi
+        v_cmd[i] = v
+    want = np.empty(n)
+    for i in range(n):
+        want[i] = math.sqrt((px[i] - x[i]) ** 2 + (py[i] - y[i]) ** 2)
+    contacts = resolve_overlaps(px, py, radius, boxes, tol, max_iter)
+    speed = np.empty(n)
+    for i in range(n):
+        pose[i, 0] = px[i]
+        pose[i, 1] = py[i]
+        scale = 1.0
+        if want[i] > 1e-12:
+            got = math.sqrt((px[i] - x[i]) ** 2 + (py[i] - y[i]) ** 2)
+            scale = min(got / want[i], 1.0)
+        speed[i] = v_cmd[i] * scale
+    return pose, speed, contacts

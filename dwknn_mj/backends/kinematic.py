@@ -16,7 +16,7 @@ import numpy as np
 from ..config import RunConfig
 from ..geometry import arena_boxes, pairs_within
 from ..sensing.line_of_sight import line_of_sight
-from ._kinematic_kernels import proximity_rays, resolve_overlaps
+from ._kinematic_kernels import kinematic_step, proximity_rays
 from .base import State
 
 MAX_RESOLVE_ITERATIONS = 50
@@ -96,6 +96,19 @@ def resolve_overlaps_reference(pos: np.ndarray, radius: float, boxes: np.ndarray
     return pos, contacts
 
 
+def step_reference(pose: np.ndarray, wheels: np.ndarray, wheel_base: float, dt: float,
+                   radius: float, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Numpy reference (test oracle) of the compiled ``_kinematic_kernels.kinematic_step``:
+    arcs, overlaps, forward speeds; returns (poses (N, 3), speeds (N,), contacts)."""
+    planned = integrate_arc(pose, wheels, wheel_base, dt)
+    pos, contacts = resolve_overlaps_reference(planned[:, :2], radius, boxes)
+    want = np.linalg.norm(planned[:, :2] - pose[:, :2], axis=1)
+    got = np.linalg.norm(pos - pose[:, :2], axis=1)
+    v_cmd = 0.5 * (wheels[:, 0] + wheels[:, 1])
+    scale = np.where(want > 1e-12, np.minimum(got / np.maximum(want, 1e-12), 1.0), 1.0)
+    return np.column_stack([pos, planned[:, 2]]), v_cmd * scale, contacts
+
+
 class KinematicBackend:
     """Ideal differential drive with disc collisions and analytic rays."""
 
@@ -137,21 +150,14 @@ class KinematicBackend:
         return self._state(np.zeros(self.n), {"contacts": 0})
 
     def step(self, wheels: np.ndarray) -> State:
-        wheels = np.asarray(wheels, dtype=float).reshape(self.n, 2)
-        dt = self.cfg.dt
-        planned = integrate_arc(self.pose, wheels, self.robot.wheel_base, dt)
-        x, y = planned[:, 0].copy(), planned[:, 1].copy()
-        contacts = resolve_overlaps(x, y, self.robot.body_radius, self.boxes, OVERLAP_TOLERANCE,
-                                    MAX_RESOLVE_ITERATIONS)
-        pos = np.column_stack([x, y])
-        # Forward speed: the commanded one, scaled down where a collision cut the motion.
-        want = np.linalg.norm(planned[:, :2] - self.pose[:, :2], axis=1)
-        got = np.linalg.norm(pos - self.pose[:, :2], axis=1)
-        v_cmd = 0.5 * (wheels[:, 0] + wheels[:, 1])
-        scale = np.where(want > 1e-12, np.minimum(got / np.maximum(want, 1e-12), 1.0), 1.0)
-        self.pose = np.column_stack([pos, planned[:, 2]])
-        self.time += dt
-        return self._state(v_cmd * scale, {"contacts": contacts})
+        wheels = np.ascontiguousarray(wheels, dtype=float).reshape(self.n, 2)
+        # One compiled pass: arcs, overlap resolution, speeds (step_reference: numpy twin).
+        self.pose, speed, contacts = kinematic_step(
+            np.ascontiguousarray(self.pose[:, 0]), np.ascontiguousarray(self.pose[:, 1]),
+            np.ascontiguousarray(self.pose[:, 2]), wheels, self.robot.wheel_base, self.cfg.dt,
+            self.robot.body_radius, self.boxes, OVERLAP_TOLERANCE, MAX_RESOLVE_ITERATIONS)
+        self.time += self.cfg.dt
+        return self._state(speed, {"contacts": contacts})
 
     def close(self) -> None:
         pass

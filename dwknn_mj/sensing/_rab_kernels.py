@@ -109,56 +109,41 @@ def rab_visible(x, y, r, radius, boxes, occlusion):
 
 
 @njit
-def pack_messages(i, j, rng, bearing, n):
-    """Scatter messages sorted by receiver into padded rows: sender (N, M) (-1 pads),
-    range and bearing (N, M)."""
+def rab_messages(x, y, yaw, i, j, lost, length, incl, azim, n):
+    """Noisy range/bearing of the visible pairs (ARGoS recipe), drop the lost ones, and
+    pack into padded rows: sender (N, M), range (N, M), bearing (N, M); each kept message
+    goes straight to its receiver's next free column, in the order of the pairs."""
+    p = len(i)
     counts = np.zeros(n, np.int64)
-    for p in range(len(i)):
-        counts[i[p]] += 1
+    for q in range(p):
+        if not lost[q]:
+            counts[i[q]] += 1
     m = np.max(counts) if n else 0
     sender = np.full((n, m), -1, np.int64)
     r_out = np.zeros((n, m))
     b_out = np.zeros((n, m))
     fill = np.zeros(n, np.int64)
-    for p in range(len(i)):
-        a = i[p]
-        c = fill[a]
-        sender[a, c] = j[p]
-        r_out[a, c] = rng[p]
-        b_out[a, c] = bearing[p]
-        fill[a] += 1
-    return sender, r_out, b_out
-
-
-@njit
-def rab_messages(x, y, yaw, i, j, lost, length, incl, azim, n):
-    """Noisy range/bearing of the visible pairs (ARGoS recipe), drop the lost ones, and
-    pack into padded rows: sender (N, M), range (N, M), bearing (N, M)."""
-    p = len(i)
-    keep_i = np.empty(p, np.int64)
-    keep_j = np.empty(p, np.int64)
-    rr = np.empty(p)
-    bb = np.empty(p)
-    c = 0
-    cos_yaw = np.cos(yaw)
-    sin_yaw = np.sin(yaw)
+    a_prev = -1
+    ca = sa = 0.0
     for q in range(p):
         if lost[q]:
             continue
         a, b = i[q], j[q]
+        if a != a_prev:
+            ca = math.cos(yaw[a])
+            sa = math.sin(yaw[a])
+            a_prev = a
         wx = x[b] - x[a]
         wy = y[b] - y[a]
-        ca = cos_yaw[a]
-        sa = sin_yaw[a]
         dx = ca * wx + sa * wy
         dy = -sa * wx + ca * wy
         si = math.sin(incl[q])
         sx = dx + length[q] * si * math.cos(azim[q])
         sy = dy + length[q] * si * math.sin(azim[q])
         sz = length[q] * math.cos(incl[q])
-        keep_i[c] = a
-        keep_j[c] = b
-        rr[c] = math.sqrt(sx * sx + sy * sy + sz * sz)
-        bb[c] = math.atan2(sy, sx)
-        c += 1
-    return pack_messages(keep_i[:c], keep_j[:c], rr[:c], bb[:c], n)
+        c = fill[a]
+        sender[a, c] = b
+        r_out[a, c] = math.sqrt(sx * sx + sy * sy + sz * sz)
+        b_out[a, c] = math.atan2(sy, sx)
+        fill[a] = c + 1
+    return sender, r_out, b_out

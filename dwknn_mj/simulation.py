@@ -60,6 +60,15 @@ class RowStore:
 
     def append(self, row: dict[str, np.ndarray]) -> None:
         """Add one row: each value is that name's row (any shape, same every time)."""
+        arrays = self.arrays
+        if arrays and self.rows < self.capacity and row.keys() == arrays.keys():
+            # Once allocated, a row is one assignment per name (extend's checks, once per
+            # step, cost more than the copies themselves).
+            r = self.rows
+            for name, value in row.items():
+                arrays[name][r] = value
+            self.rows = r + 1
+            return
         self.extend({k: np.asarray(v)[None] for k, v in row.items()})
 
     def extend(self, block: dict[str, np.ndarray]) -> None:

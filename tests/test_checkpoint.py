@@ -66,6 +66,11 @@ def test_row_store_fills_rows_in_order_and_refuses_misfits():
         s.extend({"a": np.zeros((2, 2)), "b": np.zeros(2)})
     with pytest.raises(ValueError, match="differ"):
         s.append({"a": np.array([7, 8])})
+    s.append({"b": 3.5, "a": np.array([7, 8])})  # allocated: one assignment per name
+    assert s.rows == 4 and s.view()["a"][3].tolist() == [7, 8] and s.view()["b"][3] == 3.5
+    with pytest.raises(ValueError, match="capacity"):
+        s.append({"a": np.array([9, 9]), "b": 0.0})
+    assert s.rows == 4
 
 
 def test_interval_parsing():

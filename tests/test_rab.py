@@ -117,3 +117,41 @@ def test_messages_carry_last_steps_payload_and_same_seed_same_messages():
     for t in range(20):
         a, b = e.receive(pose, t), again.receive(pose, t)
         assert np.array_equal(a.sender, b.sender) and np.array_equal(a.range, b.range)
+
+
+def test_pcg64_state_is_numpys_seeding():
+    from dwknn_mj.sensing.rab import RAB_STREAM, pcg64_state
+
+    rng = np.random.default_rng(5)
+    cases = [(0, RAB_STREAM, 0), (0, RAB_STREAM, 1), (0, 0, 0), (2**32, 1, 2**32 - 1),
+             (2**64 - 1, 2**40 + 3, 7), (12345, RAB_STREAM, 2000), (1, 2), (3, 1, 4, 1, 5, 9)]
+    cases += [tuple(int(v) for v in rng.integers(0, 2**62, 3)) for _ in range(100)]
+    for entropy in cases:
+        want = np.random.PCG64(np.random.SeedSequence(list(entropy))).state
+        assert pcg64_state(*entropy) == want, entropy
+    with pytest.raises(ValueError, match="non-negative"):
+        pcg64_state(-1, 0)
+
+
+def test_receive_draws_the_step_stream():
+    # The emulator reseeds one generator per step; its messages are those of a fresh
+    # step_rng(seed, step), drawn in the documented layout.
+    from dwknn_mj.sensing import _rab_kernels as rk
+    from dwknn_mj.sensing.rab import step_rng
+
+    from .helpers import crowd
+
+    e = rab(loss=0.2, noise=0.01, seed=11)
+    pose = crowd(40, 3)
+    for step in (0, 1, 977):
+        got = e.receive(pose, step)
+        i, j, _ = rk.rab_visible(pose[:, 0].copy(), pose[:, 1].copy(), 1.5, R_S, BOXES, True)
+        g, p = step_rng(11, step), len(i)
+        lost = g.random(p) < 0.2
+        length = g.normal(0.0, 0.01, p)
+        incl = g.uniform(0.0, np.pi, p)
+        azim = g.uniform(0.0, 2 * np.pi, p)
+        want = rk.rab_messages(pose[:, 0].copy(), pose[:, 1].copy(), pose[:, 2].copy(), i, j,
+                               lost, length, incl, azim, len(pose))
+        assert np.array_equal(got.sender, want[0]) and np.array_equal(got.range, want[1])
+        assert np.array_equal(got.bearing, want[2]) and 0 < lost.sum() < p

@@ -26,15 +26,14 @@ def proximity_rays(x, y, yaw, angles, radius, max_range, boxes):
     out = np.full((n, nr), np.inf)
     indptr, idx, dist = neighbours_csr(x, y, 2 * radius + max_range, False)
     r2 = radius * radius
+    near_box = np.zeros(len(boxes), np.bool_)  # reused row to row
     for i in range(n):
-        near_box = np.zeros(len(boxes), np.bool_)
         any_box = False
         for b in range(len(boxes)):
             gx = max(abs(x[i] - boxes[b, 0]) - boxes[b, 2], 0.0)
             gy = max(abs(y[i] - boxes[b, 1]) - boxes[b, 3], 0.0)
-            if math.sqrt(gx * gx + gy * gy) < radius + max_range:
-                near_box[b] = True
-                any_box = True
+            near_box[b] = math.sqrt(gx * gx + gy * gy) < radius + max_range
+            any_box = any_box or near_box[b]
         if indptr[i] == indptr[i + 1] and not any_box:
             continue
         for a in range(nr):

@@ -15,6 +15,7 @@ from .._geometry_kernels import neighbours_sorted, ray_box_t
 from .._jit import njit
 
 BOX_MARGIN = 1e-6  # m: boxes this close to a segment's bounding box get the exact test
+BLOCKER_MARGIN = 1e-9  # m: beyond the farthest blocker's reach, far above rounding
 
 
 @njit
@@ -27,7 +28,10 @@ def rab_visible(x, y, r, radius, boxes, occlusion):
     can reach the segment); boxes block when the slab test meets them before j. Each
     unordered pair is decided once, from the lower id's side, and mirrored.
     """
-    indptr, idx, dist = neighbours_sorted(x, y, r + radius)
+    # A blocker of a segment shorter than r projects inside it and lies within ``radius``
+    # of it, so it is closer to i than sqrt(r^2 + radius^2); BLOCKER_MARGIN covers rounding.
+    reach = math.sqrt(r * r + radius * radius) + BLOCKER_MARGIN if occlusion else r
+    indptr, idx, dist = neighbours_sorted(x, y, reach)
     n = len(x)
     m = len(idx)
     keep = np.zeros(m, np.bool_)
@@ -147,3 +151,48 @@ def rab_messages(x, y, yaw, i, j, lost, length, incl, azim, n):
         b_out[a, c] = math.atan2(sy, sx)
         fill[a] = c + 1
     return sender, r_out, b_out
+
+
+# numpy's SeedSequence constants (numpy/random/bit_generator.pyx), pool of 4 uint32 words.
+_INIT_A = 0x43B0D7E5
+_MULT_A = 0x931E8875
+_INIT_B = 0x8B51F9DD
+_MULT_B = 0x58F38DED
+_MIX_MULT_L = 0xCA01F9DD
+_MIX_MULT_R = 0x4973F715
+_M32 = 0xFFFFFFFF
+
+
+@njit
+def seed_sequence_state(entropy):
+    """The 8 uint32 words ``SeedSequence(entropy).generate_state(4, np.uint64)`` makes,
+    from the entropy as uint32 words (int64 array): numpy's hash, in int64 arithmetic
+    masked to 32 bits (products wrap mod 2^64, which keeps their low 32 bits)."""
+    pool = np.zeros(4, np.int64)
+    h = _INIT_A
+    ne = len(entropy)
+    for i in range(4):
+        v = entropy[i] if i < ne else 0
+        v ^= h
+        h = (h * _MULT_A) & _M32
+        v = (v * h) & _M32
+        pool[i] = v ^ (v >> 16)
+    for s in range(4 + max(ne - 4, 0)):
+        for d in range(4):
+            if s < 4 and s == d:
+                continue
+            v = pool[s] if s < 4 else entropy[s]
+            v ^= h  # hashmix of the source word
+            h = (h * _MULT_A) & _M32
+            v = (v * h) & _M32
+            v ^= v >> 16
+            r = (_MIX_MULT_L * pool[d] - _MIX_MULT_R * v) & _M32  # mix into the pool
+            pool[d] = r ^ (r >> 16)
+    out = np.empty(8, np.int64)
+    hb = _INIT_B
+    for k in range(8):
+        v = pool[k % 4] ^ hb
+        hb = (hb * _MULT_B) & _M32
+        v = (v * hb) & _M32
+        out[k] = v ^ (v >> 16)
+    return out

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..config import RabParams
 from ..geometry import neighbour_table, segments_blocked
-from ._rab_kernels import rab_messages, rab_visible
+from ._rab_kernels import rab_messages, rab_visible, seed_sequence_state
 from .payload import PAYLOAD_BYTES
 
 RAB_STREAM = 0x5241_4200  # "RAB" tag for the per-step seed sequence
@@ -63,6 +63,32 @@ def step_rng(seed: int, step: int, stream: int = RAB_STREAM) -> np.random.Genera
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, stream, step])))
 
 
+_PCG_MULT = 0x2360ED051FC65DA44385DF649FCCF645  # PCG64's 128-bit LCG multiplier
+_M128 = (1 << 128) - 1
+
+
+def pcg64_state(*entropy: int) -> dict:
+    """``np.random.PCG64(np.random.SeedSequence(list(entropy))).state``, computed without
+    building either (a tenth of the cost): SeedSequence's hash in a compiled kernel, then
+    PCG64's seeding (two LCG steps around the seed). Non-negative integers only."""
+    words = []
+    for value in entropy:  # each integer as its uint32 words, low first (0 is one word)
+        if value < 0:
+            raise ValueError(f"entropy must be non-negative, got {value}")
+        words.append(value & 0xFFFFFFFF)
+        value >>= 32
+        while value:
+            words.append(value & 0xFFFFFFFF)
+            value >>= 32
+    w = seed_sequence_state(np.array(words, dtype=np.int64)).tolist()
+    u = [w[2 * k] | (w[2 * k + 1] << 32) for k in range(4)]
+    initstate, initseq = (u[0] << 64) | u[1], (u[2] << 64) | u[3]
+    inc = ((initseq << 1) | 1) & _M128
+    state = (((inc + initstate) & _M128) * _PCG_MULT + inc) & _M128
+    return {"bit_generator": "PCG64", "state": {"state": state, "inc": inc},
+            "has_uint32": 0, "uinteger": 0}
+
+
 class RabEmulator:
     """Holds the payloads in flight; ``receive`` builds this step's messages from poses.
 
@@ -79,6 +105,9 @@ class RabEmulator:
         self.boxes = boxes
         self.seed = seed
         self.payloads: np.ndarray | None = None
+        # Reseeded every step to step_rng(seed, step)'s state (pcg64_state: same draws).
+        self._bitgen = np.random.PCG64(0)
+        self._rng = np.random.Generator(self._bitgen)
 
     def reset(self, n: int) -> None:
         """Forget all payloads: nothing has been sent yet."""
@@ -114,7 +143,8 @@ class RabEmulator:
         y = np.ascontiguousarray(pose[:, 1])
         i, j, _ = rab_visible(x, y, self.params.range, self.body_radius, self.boxes,
                               self.params.occlusion)
-        rng = step_rng(self.seed, step)
+        self._bitgen.state = pcg64_state(self.seed, RAB_STREAM, step)
+        rng = self._rng  # the stream of step_rng(self.seed, step), without building one
         p = len(i)
         # Fixed stream layout: loss, then noise length, inclination, azimuth, for all
         # candidates in (receiver, sender) order, whether or not they are then lost.

@@ -435,11 +435,12 @@ def metrics_csv(series: dict[str, np.ndarray]) -> str:
 
 # An array is deflated only where that pays: a sample of it (DEFLATE_PROBES slices of
 # DEFLATE_PROBE bytes, spread over it) must shrink by DEFLATE_MIN_SAVING at level 1.
-# Measured trajectories (float poses, densities) are nearly incompressible: deflating an
-# N = 150, 2000-step run's 18 MB took 0.55 s of CPU to save 26 %, mostly on the ids.
+# Measured trajectories are nearly incompressible: deflating an N = 150, 2000-step run's
+# 18 MB took 0.55 s of CPU (a third of the run) to save 26 %, most of it on the link ids;
+# poses and densities shrink by 4-6 %, speeds by 23 % (0.05 s each for 0.5 MB).
 DEFLATE_PROBE = 16384
 DEFLATE_PROBES = 4
-DEFLATE_MIN_SAVING = 0.10
+DEFLATE_MIN_SAVING = 0.25
 DEFLATE_LEVEL = 3  # zlib level: 3 deflates the link ids 3x faster than 6, 1.4x larger
 
 

@@ -159,6 +159,14 @@ def neighbours_sorted(x, y, r):
     unordered pair is measured once (half stencil) and the rows are put in id order by two
     stable counting sorts (by sender, then by receiver) instead of one sort per row.
     ``dist`` of (i, j) and (j, i) are the same bits (x[j] - x[i] = -(x[i] - x[j]))."""
+    indptr, indices, dist, _ = neighbours_sorted_mirrored(x, y, r)
+    return indptr, indices, dist
+
+
+@njit
+def neighbours_sorted_mirrored(x, y, r):
+    """:func:`neighbours_sorted` and, for every entry (i, j), the position of (j, i):
+    (indptr, indices, dist, mirror)."""
     n = len(x)
     cell = search_cell(x, y, r)
     order, start, nx, ny, x0, y0 = cell_grid(x, y, cell)
@@ -187,6 +195,7 @@ def neighbours_sorted(x, y, r):
     fill = cnt[:-1].copy()
     indices = np.empty(tot, np.int64)
     dist = np.empty(tot, np.float64)
+    where = np.empty(tot, np.int64)  # final position of entry e
     for q in range(tot):
         e = by_sender[q]
         if e < m:
@@ -199,8 +208,13 @@ def neighbours_sorted(x, y, r):
             d = pd[e - m]
         indices[fill[rcv]] = snd
         dist[fill[rcv]] = d
+        where[e] = fill[rcv]
         fill[rcv] += 1
-    return cnt, indices, dist
+    mirror = np.empty(tot, np.int64)
+    for e in range(m):
+        mirror[where[e]] = where[e + m]
+        mirror[where[e + m]] = where[e]
+    return cnt, indices, dist, mirror
 
 
 @njit

@@ -80,6 +80,12 @@ def test_neighbour_searches_agree_with_the_k_d_tree(seed):
         # The half-stencil search gives the very same bits as the full one.
         a, b = gk.neighbours_csr(x, y, r, True), gk.neighbours_sorted(x, y, r)
         assert all(np.array_equal(u, v) for u, v in zip(a, b, strict=True))
+        # Each entry (i, j) points at its mirror (j, i), at the same distance.
+        indptr, idx, dist, mirror = gk.neighbours_sorted_mirrored(x, y, r)
+        rows = np.repeat(np.arange(len(x)), np.diff(indptr))
+        assert np.array_equal(idx[mirror], rows) and np.array_equal(rows[mirror], idx)
+        assert np.array_equal(mirror[mirror], np.arange(len(idx)))
+        assert np.array_equal(dist[mirror], dist)
     assert len(j) > 500
 
 

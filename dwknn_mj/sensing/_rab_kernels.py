@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from .._geometry_kernels import neighbours_sorted, ray_box_t
+from .._geometry_kernels import neighbours_sorted_mirrored, ray_box_t
 from .._jit import njit
 
 BOX_MARGIN = 1e-6  # m: boxes this close to a segment's bounding box get the exact test
@@ -31,7 +31,7 @@ def rab_visible(x, y, r, radius, boxes, occlusion):
     # A blocker of a segment shorter than r projects inside it and lies within ``radius``
     # of it, so it is closer to i than sqrt(r^2 + radius^2); BLOCKER_MARGIN covers rounding.
     reach = math.sqrt(r * r + radius * radius) + BLOCKER_MARGIN if occlusion else r
-    indptr, idx, dist = neighbours_sorted(x, y, reach)
+    indptr, idx, dist, mirror = neighbours_sorted_mirrored(x, y, reach)
     n = len(x)
     m = len(idx)
     keep = np.zeros(m, np.bool_)
@@ -51,16 +51,8 @@ def rab_visible(x, y, r, radius, boxes, occlusion):
             d = dist[p]
             if d >= r:
                 continue
-            if j < i:
-                # Mirror of (j, i), decided when row j was processed: find it in row j.
-                lo, hi = indptr[j], indptr[j + 1]
-                while lo < hi:
-                    mid = (lo + hi) // 2
-                    if idx[mid] < i:
-                        lo = mid + 1
-                    else:
-                        hi = mid
-                keep[p] = keep[lo]
+            if j < i:  # the mirror (j, i) was decided when row j was processed
+                keep[p] = keep[mirror[p]]
                 continue
             vis = True
             if occlusion:

@@ -80,6 +80,12 @@ def test_neighbour_searches_agree_with_the_k_d_tree(seed):
         # The half-stencil search gives the very same bits as the full one.
         a, b = gk.neighbours_csr(x, y, r, True), gk.neighbours_sorted(x, y, r)
         assert all(np.array_equal(u, v) for u, v in zip(a, b, strict=True))
+        # Each entry (i, j) points at its mirror (j, i), at the same distance.
+        indptr, idx, dist, mirror = gk.neighbours_sorted_mirrored(x, y, r)
+        rows = np.repeat(np.arange(len(x)), np.diff(indptr))
+        assert np.array_equal(idx[mirror], rows) and np.array_equal(rows[mirror], idx)
+        assert np.array_equal(mirror[mirror], np.arange(len(idx)))
+        assert np.array_equal(dist[mirror], dist)
     assert len(j) > 500
 
 
@@ -92,3 +98,102 @@ def test_rab_visibility_with_walls_obstacles_and_spread_swarm():
     i, j, _ = rk.rab_visible(pos[:, 0].copy(), pos[:, 1].copy(), params.range, R_S, boxes, True)
     ni, nj = links_in_range_reference(pos, params, R_S, boxes)
     assert np.array_equal(i, ni) and np.array_equal(j, nj) and len(i) > 1000
+
+
+def _random_observation(rng, n, m, coarse):
+    """Messages and rays for ``n`` robots: padding, self-ids, zero ranges, saturated and
+    negative payloads, rays at and below L0; ``coarse`` values make weight ties common."""
+    from dwknn_mj.sensing.payload import encode
+    from dwknn_mj.sensing.rab import Messages
+
+    sender = rng.integers(-1, n, (n, m)).astype(np.int64)
+    if coarse:
+        ranges = rng.integers(0, 4, (n, m)) * 0.25
+    else:
+        ranges = rng.uniform(0.0, 1.6, (n, m))
+        ranges[rng.random((n, m)) < 0.05] = 0.0
+    bearing = rng.uniform(-4.0, 4.0, (n, m))
+    sent = encode(rng.choice([0.0, 0.5, 1.0, 70.0, np.nan], n) if coarse
+                  else rng.uniform(0, 3, n), rng.uniform(-0.05, 0.12, n))
+    prox = np.where(rng.random((n, 24)) < 0.2, rng.uniform(0.0, 0.11, (n, 24)), np.inf)
+    prox[rng.random((n, 24)) < 0.02] = 0.1  # exactly L0: no force
+    return Messages(sender, ranges, bearing, sent), prox
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_dwknn_step_kernel_matches_the_numpy_stages(seed):
+    from dwknn_mj.config import RobotParams
+    from dwknn_mj.control._dwknn_kernels import dwknn_step
+    from dwknn_mj.control.dwknn import DWKNNParams, dwknn_step_reference
+
+    rng = np.random.default_rng(seed)
+    robot = RobotParams()
+    angles = np.asarray(robot.prox_angles())
+    coarse = seed % 2 == 0
+    n, m = int(rng.integers(1, 40)), int(rng.integers(0, 25))
+    msgs, prox = _random_observation(rng, n, m, coarse)
+    speed = rng.uniform(-0.02, 0.1, n)
+    rate = rng.normal(0, 0.1, (n, m))
+    for k in (1, 3, 5):
+        p = DWKNNParams(k=k)
+        for by_density in (True, False):
+            for act in (True, False):
+                for r in (None, rate):
+                    got = dwknn_step(msgs.sender, msgs.range, msgs.bearing, msgs.sent, speed,
+                                     np.zeros((0, 0)) if r is None else r, prox, angles, act,
+                                     by_density, k, p.h, p.k_s, p.k_d, p.d0, p.k_r, p.L0,
+                                     p.v_max, p.omega_max, p.k_w, robot.wheel_base)
+                    want = dwknn_step_reference(msgs, prox, speed, r, angles, p, by_density,
+                                                act, robot.wheel_base)
+                    density, links, wheels, v, payload = got
+                    assert links.dtype == np.int32 and np.array_equal(links, want[1])
+                    assert np.allclose(density, want[0], rtol=1e-13, atol=1e-13)
+                    assert np.allclose(wheels, want[2], rtol=1e-12, atol=1e-13)
+                    assert np.allclose(v, want[3], rtol=1e-12, atol=1e-13)
+                    # Rounding to mm/s may flip on a last-bit difference, nowhere else.
+                    assert np.abs(payload.astype(int) - want[4].astype(int)).max() <= 1
+                    if act and m and by_density:
+                        assert np.any(links >= 0) and np.any(wheels != 0)
+
+
+def test_payload_kernels_match_the_format():
+    from dwknn_mj.sensing import _payload_kernels as pk
+    from dwknn_mj.sensing.payload import decode, encode
+
+    density = np.array([0.0, 1.2345, 65.5355, 70.0, np.inf, -np.inf, np.nan, -1.0, 0.0005,
+                        0.0015, 2.5e-4])
+    speed = np.array([0.0, -0.0234, 0.1, 40.0, -40.0, np.nan, np.inf, -np.inf, 0.0005,
+                      -0.0015, 0.0625])
+    out = np.full((len(density), 10), 7, np.uint8)
+    for i in range(len(density)):
+        pk.encode_row(density[i], speed[i], out[i])
+    assert np.array_equal(out, encode(density, speed))  # half to even, saturated, NaN -> 0
+    raw = np.random.default_rng(0).integers(0, 256, (50, 10)).astype(np.uint8)
+    for a, b in zip(pk.decode_rows(raw), decode(raw), strict=True):
+        assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_kinematic_step_kernel_matches_numpy(seed):
+    from dwknn_mj.backends.kinematic import (
+        MAX_RESOLVE_ITERATIONS,
+        OVERLAP_TOLERANCE,
+        step_reference,
+    )
+
+    rng = np.random.default_rng(seed)
+    pose = crowd(80, seed, spread=0.9)
+    pose[:3, :2] = [[4.95, 0.0], [-4.96, 0.4], [0.0, 2.95]]  # at the walls
+    boxes = arena_boxes(10, 6, [[2.0, 2.0, 0.3, 0.3]])
+    wheels = rng.uniform(-0.2, 0.3, (80, 2))
+    wheels[:10, 1] = wheels[:10, 0]  # straight
+    wheels[10:12] = 0.0  # parked
+    want_pose, want_speed, want_contacts = step_reference(pose, wheels, 0.14, 1.0, R_S, boxes)
+    got_pose, got_speed, got_contacts = kk.kinematic_step(
+        pose[:, 0].copy(), pose[:, 1].copy(), pose[:, 2].copy(), wheels, 0.14, 1.0, R_S, boxes,
+        OVERLAP_TOLERANCE, MAX_RESOLVE_ITERATIONS)
+    assert got_contacts == want_contacts > 10  # the long step makes robots collide
+    assert np.allclose(got_pose, want_pose, rtol=0, atol=1e-12)
+    assert np.allclose(got_speed, want_speed, rtol=0, atol=1e-12)
+    assert np.all((got_pose[:, 2] >= -np.pi) & (got_pose[:, 2] < np.pi))
+    assert np.any(got_speed < 0.5 * (wheels[:, 0] + wheels[:, 1]) - 1e-6)  # cut by contacts

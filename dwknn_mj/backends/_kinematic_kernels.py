@@ -26,15 +26,14 @@ def proximity_rays(x, y, yaw, angles, radius, max_range, boxes):
     out = np.full((n, nr), np.inf)
     indptr, idx, dist = neighbours_csr(x, y, 2 * radius + max_range, False)
     r2 = radius * radius
+    near_box = np.zeros(len(boxes), np.bool_)  # reused row to row
     for i in range(n):
-        near_box = np.zeros(len(boxes), np.bool_)
         any_box = False
         for b in range(len(boxes)):
             gx = max(abs(x[i] - boxes[b, 0]) - boxes[b, 2], 0.0)
             gy = max(abs(y[i] - boxes[b, 1]) - boxes[b, 3], 0.0)
-            if math.sqrt(gx * gx + gy * gy) < radius + max_range:
-                near_box[b] = True
-                any_box = True
+            near_box[b] = math.sqrt(gx * gx + gy * gy) < radius + max_range
+            any_box = any_box or near_box[b]
         if indptr[i] == indptr[i + 1] and not any_box:
             continue
         for a in range(nr):
@@ -142,3 +141,46 @@ def resolve_overlaps(x, y, radius, boxes, tol, max_iter):
         if not moved:
             break
     return contacts
+
+
+@njit
+def kinematic_step(x, y, yaw, wheels, wheel_base, dt, radius, boxes, tol, max_iter):
+    """One control step of the ideal differential drive: every robot follows the exact arc
+    of its rim speeds (as ``kinematic.integrate_arc``), then overlaps are resolved
+    (:func:`resolve_overlaps`). Returns the new poses (N, 3) with yaw in [-pi, pi), the
+    forward speeds (N,) (the commanded one, scaled down where a collision cut the motion)
+    and the contacts seen."""
+    n = len(x)
+    px = np.empty(n)  # planned positions, then resolved in place
+    py = np.empty(n)
+    pose = np.empty((n, 3))
+    v_cmd = np.empty(n)
+    for i in range(n):
+        v = 0.5 * (wheels[i, 0] + wheels[i, 1])
+        w = (wheels[i, 1] - wheels[i, 0]) / wheel_base
+        th = yaw[i]
+        th1 = th + w * dt
+        if abs(w * dt) < 1e-9:  # straight: the chord is the arc
+            dx = v * dt * math.cos(th + 0.5 * w * dt)
+            dy = v * dt * math.sin(th + 0.5 * w * dt)
+        else:
+            dx = v / w * (math.sin(th1) - math.sin(th))
+            dy = -v / w * (math.cos(th1) - math.cos(th))
+        px[i] = x[i] + dx
+        py[i] = y[i] + dy
+        pose[i, 2] = (th1 + math.pi) % (2 * math.pi) - math.pi
+        v_cmd[i] = v
+    want = np.empty(n)
+    for i in range(n):
+        want[i] = math.sqrt((px[i] - x[i]) ** 2 + (py[i] - y[i]) ** 2)
+    contacts = resolve_overlaps(px, py, radius, boxes, tol, max_iter)
+    speed = np.empty(n)
+    for i in range(n):
+        pose[i, 0] = px[i]
+        pose[i, 1] = py[i]
+        scale = 1.0
+        if want[i] > 1e-12:
+            got = math.sqrt((px[i] - x[i]) ** 2 + (py[i] - y[i]) ** 2)
+            scale = min(got / want[i], 1.0)
+        speed[i] = v_cmd[i] * scale
+    return pose, speed, contacts

@@ -164,12 +164,11 @@ def neighbours_sorted(x, y, r):
 
 
 @njit
-def neighbours_sorted_mirrored(x, y, r):
-    """:func:`neighbours_sorted` and, for every entry (i, j), the position of (j, i):
-    (indptr, indices, dist, mirror)."""
-    n = len(x)
+def half_pairs(x, y, r):
+    """Every unordered pair closer than ``r``, once: (i (M,), j (M,), distance (M,)), in
+    cell-scan order."""
     cell = search_cell(x, y, r)
-    order, start, nx, ny, x0, y0 = cell_grid(x, y, cell)
+    order, start, nx, ny, _, _ = cell_grid(x, y, cell)
     r2 = r * r
     ei = np.empty(0, np.int64)
     m = _half_pairs(x, y, r2, order, start, nx, ny, ei, ei, np.empty(0), False)
@@ -177,6 +176,16 @@ def neighbours_sorted_mirrored(x, y, r):
     pb = np.empty(m, np.int64)
     pd = np.empty(m, np.float64)
     _half_pairs(x, y, r2, order, start, nx, ny, pa, pb, pd, True)
+    return pa, pb, pd
+
+
+@njit
+def neighbours_sorted_mirrored(x, y, r):
+    """:func:`neighbours_sorted` and, for every entry (i, j), the position of (j, i):
+    (indptr, indices, dist, mirror)."""
+    n = len(x)
+    pa, pb, pd = half_pairs(x, y, r)
+    m = len(pa)
     # Both directions (entry e < m is (pa, pb), e >= m is (pb, pa)), sorted by (receiver,
     # sender): a counting sort by sender, then a stable counting sort by receiver.
     tot = 2 * m

@@ -20,7 +20,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from .._geometry_kernels import cell_grid, search_cell
+from .._geometry_kernels import half_pairs
 from .._jit import njit
 from ..geometry import pairs_within
 from .sph import m4_kernel
@@ -33,37 +33,18 @@ COLUMNS = ("fw", "amde", "link_clusters", "link_largest")
 def true_density(x, y, h):
     """SPH density from true distances to all robots within 2h (M4 kernel); (N,).
 
-    Each unordered pair is measured once on a cell grid (a point's own cell, later points
-    only, and four forward cells) and its kernel weight added to both robots."""
+    Each unordered pair is measured once (``half_pairs``) and its kernel weight added to
+    both robots."""
     n = len(x)
-    r = 2 * h
-    cell = search_cell(x, y, r)
-    order, start, nx, ny, _, _ = cell_grid(x, y, cell)
-    r2 = r * r
+    pa, pb, pd = half_pairs(x, y, 2 * h)
     rho = np.zeros(n)
-    for cy in range(ny):
-        for cx in range(nx):
-            c = cy * nx + cx
-            for s in range(start[c], start[c + 1]):
-                i = order[s]
-                for nb in range(5):
-                    gx = cx + (0, 1, -1, 0, 1)[nb]
-                    gy = cy + (0, 0, 1, 1, 1)[nb]
-                    if gx < 0 or gx >= nx or gy >= ny:
-                        continue
-                    g = gy * nx + gx
-                    for t in range(s + 1 if nb == 0 else start[g], start[g + 1]):
-                        j = order[t]
-                        dx = x[j] - x[i]
-                        dy = y[j] - y[i]
-                        d2 = dx * dx + dy * dy
-                        if d2 < r2:
-                            q = math.sqrt(d2) / h
-                            w = 0.25 * (2.0 - q) ** 3
-                            if q < 1.0:
-                                w -= (1.0 - q) ** 3
-                            rho[i] += w
-                            rho[j] += w
+    for e in range(len(pa)):
+        q = pd[e] / h
+        w = 0.25 * (2.0 - q) ** 3
+        if q < 1.0:
+            w -= (1.0 - q) ** 3
+        rho[pa[e]] += w
+        rho[pb[e]] += w
     sigma = 10.0 / (7.0 * math.pi * h * h)
     for i in range(n):
         rho[i] *= sigma

@@ -50,8 +50,10 @@ speed           v_max = 0.1 m/s (paper), 0.2, 0.3, 0.5 (the fastest wheel then r
 gauci           the Gauci controller at its defaults (controller.name = "gauci"), which
                 lives on contact; skipped, with a message, where the install has none.
 
-Metrics: F_w, F_ag, AMDE, the largest-cluster fraction and the dispersion, each where the
-runs' metrics.csv has the column (a metric missing is named and left out). ``--quick``
+Metrics: F_w, F_ag, AMDE, the largest-cluster fraction (DW-KNN: the largest component of
+its link graph, since its robots keep d0 apart and never touch; Gauci: robots whose bodies
+are within 5 cm) and the dispersion, each where the runs' metrics.csv has the column (a
+metric missing is named and left out). ``--quick``
 runs 3 seeds of 300 steps and the extreme value of each condition, for a first look;
 ``--plan`` prints the sweeps and their run counts. The full study is 858 runs of 2000
 steps: 25 seeds everywhere except the three densest crowding cases, N = 200 (15 seeds),
@@ -76,8 +78,8 @@ from dwknn_mj.config import ConfigError, RunConfig, apply_overrides, validate
 from dwknn_mj.sweep import MANIFEST, run_sweep
 
 BASE = {"n": 50, "k": 3}
-METRICS = ("fw", "fag", "amde", "largest_cluster", "dispersion")
-LABELS = {"fw": "F_w", "fag": "F_ag", "amde": "AMDE [m]", "largest_cluster": "largest cluster",
+METRICS = ("fw", "fag", "amde", "largest", "dispersion")
+LABELS = {"fw": "F_w", "fag": "F_ag", "amde": "AMDE [m]", "largest": "largest cluster",
           "dispersion": "dispersion [diameters^2]"}
 
 # name: (grid key, values beyond the default, the default, axis label, log x)
@@ -176,13 +178,34 @@ def gather(out: Path, sweeps: dict) -> tuple[list[dict], list[dict], list[dict]]
                              ("divergence.csv", div)):
                 if not (folder / src).is_file():
                     continue
-                for r in read_csv(folder / src):
+                rows = read_csv(folder / src)
+                if src == "comparison.csv":
+                    rows = largest_cluster_rows(rows)
+                for r in rows:
                     if name == "baseline":
                         value = "dwknn" if cond == "gauci" else default
                     else:
                         value = r[key] if key else "gauci"
                     dst.append({"condition": cond, "cvalue": value, **r})
     return gaps, health, div
+
+
+def largest_cluster_rows(rows: list[dict]) -> list[dict]:
+    """The largest-cluster fraction as each controller aggregates: DW-KNN's robots keep
+    about d0 = 0.3 m apart, so bodies within 5 cm (``largest_cluster``) never group and
+    the aggregate is the largest component of the link graph (``link_largest``); a
+    controller without links (Gauci) aggregates by touching, and keeps ``largest_cluster``.
+    Either becomes metric ``largest``; the other is dropped."""
+    links = any(r["metric"] == "link_largest" for r in rows)
+    keep = "link_largest" if links else "largest_cluster"
+    out = []
+    for r in rows:
+        if r["metric"] in ("link_largest", "largest_cluster"):
+            if r["metric"] != keep:
+                continue
+            r = {**r, "metric": "largest"}
+        out.append(r)
+    return out
 
 
 def failures(out: Path, sweeps: dict) -> dict[tuple[str, str], tuple[int, int]]:

@@ -40,6 +40,26 @@ def test_tiny_study_writes_figure_table_and_divergence(tmp_path):
     assert float(fw["0.05"]["mean_gap"]) == pytest.approx(np.mean(diff), abs=1e-12)
     assert float(fw["0.05"]["slip_mean_pct"]) > float(fw["1.0"]["slip_mean_pct"])
     assert fw["0.05"]["dynamic_failed"] == "0/2" and fw["1.0"]["dynamic_failed"] == "0/2"
+    # The largest cluster is DW-KNN's largest link component and Gauci's touching group.
+    def last_col(kind, name, col):
+        f = out / kind / "runs" / name / "metrics.csv"
+        return float(list(csv.DictReader(open(f)))[-1][col])
+
+    big = {(r["condition"], r["value"]): r for r in rows if r["metric"] == "largest"}
+    want = np.mean([last_col("floor_friction", f"dynamic-n50-k3-seed{s}-floor_friction=0.05",
+                             "link_largest")
+                    - last_col("floor_friction", f"kinematic-n50-k3-seed{s}-floor_friction=0.05",
+                               "link_largest") for s in range(2)])
+    assert float(big[("floor_friction", "0.05")]["mean_gap"]) == pytest.approx(want, abs=1e-12)
+    assert not any(r["metric"] in ("largest_cluster", "link_largest") for r in rows)
+    if ("gauci", "gauci") in big:
+        runs = sorted((out / "gauci" / "runs").iterdir())
+        dyn = [r for r in runs if r.name.startswith("dynamic")]
+        kin = [r for r in runs if r.name.startswith("kinematic")]
+        want = np.mean([last_col("gauci", d.name, "largest_cluster")
+                        - last_col("gauci", k.name, "largest_cluster")
+                        for d, k in zip(dyn, kin, strict=True)])
+        assert float(big[("gauci", "gauci")]["mean_gap"]) == pytest.approx(want, abs=1e-12)
     # Gauci: run where the install has it, otherwise skipped with a message that says why.
     if not any(r["condition"] == "gauci" for r in rows):
         assert "skipping condition 'gauci'" in p.stderr

@@ -235,7 +235,10 @@ def test_sigkill_at_random_moments_then_resume_gives_identical_files(
         assert (out / name).read_bytes() == (ref / name).read_bytes(), name
     assert not folder.exists()  # the checkpoint goes once the results are in place
     info = json.loads((out / "run_info.json").read_text())  # machine facts, apart
-    assert len(info["checkpoints"]["resumed_at_steps"]) == 3
+    # Each session resumed from the last checkpoint; one killed before writing a checkpoint
+    # of its own leaves no record, and the next resumes from the same step (a fast run can
+    # overshoot the next target within the kill delay): the record is the distinct steps.
+    assert info["checkpoints"]["resumed_at_steps"] == sorted(set(killed_at))
     assert json.loads((out / "config.json").read_text())["config"]["record_every"] == record_every
 
 

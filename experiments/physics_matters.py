@@ -104,8 +104,9 @@ SEED_CAPS: dict[str, dict[object, int]] = {"crowding": {200: 15, 400: 8, 800: 6}
 
 
 def condition_of(sweep: str) -> str:
-    """The condition a sweep belongs to: its name up to a seed-capped value's suffix."""
-    return sweep.split("_n")[0] if sweep.startswith("crowding") else sweep
+    """The condition a sweep belongs to: its name, or for a seed-capped value's sweep
+    (CONDITION_KEYVALUE) the condition before the suffix."""
+    return next((c for c in CONDITIONS if sweep.startswith(f"{c}_")), sweep)
 
 
 def toml_value(v: object) -> str:
@@ -420,7 +421,7 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         rc = 0
         # The seed-capped, costliest sweeps last: a study cut short has everything else.
-        for name in sorted(sweeps, key=lambda s: s.startswith("crowding_")):
+        for name in sorted(sweeps, key=lambda s: condition_of(s) != s):
             base, grid = sweeps[name]
             folder = out / name
             folder.mkdir(parents=True, exist_ok=True)
